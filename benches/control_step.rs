@@ -1,0 +1,2 @@
+//! Benchmark of one full control step (placeholder until the IBVS module lands).
+fn main() {}

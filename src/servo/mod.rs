@@ -1,0 +1,107 @@
+//! The servo bus seen by the control loop: read joint state, command joint
+//! velocities, stop safely.
+//!
+//! Joint quantities at this interface are in the ROBOTIS convention of
+//! DESIGN.md (radians, 0 at 2048 ticks, rad/s); sign/offset to DH angles is
+//! the kinematics' business, ticks and units are the driver's.
+
+/// Number of arm joints (OpenMANIPULATOR-X: ids 11–14).
+pub const N_JOINTS: usize = 4;
+
+/// One value per joint.
+pub type JointVec = [f64; N_JOINTS];
+
+/// Measured state of the arm's joints.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct JointState {
+    /// Joint angles, rad.
+    pub q: JointVec,
+    /// Joint velocities, rad/s.
+    pub qdot: JointVec,
+}
+
+/// Slow-changing health of one servo, read a few times a second.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ServoHealth {
+    /// Dynamixel id.
+    pub id: u8,
+    /// Hardware Error Status (address 70) bits.
+    pub hardware_error: u8,
+    /// Bus Watchdog (address 98): 0 off, N × 20 ms armed, −1 tripped.
+    pub bus_watchdog: i8,
+    /// Torque Enable (address 64).
+    pub torque_enabled: bool,
+    /// Present Input Voltage, V.
+    pub voltage: f64,
+    /// Present Temperature, °C.
+    pub temperature: f64,
+}
+
+/// Why a bus operation failed. Every variant names the servo where one is
+/// to blame, so an operator can find the cable.
+#[derive(Debug, thiserror::Error)]
+pub enum BusError {
+    /// The serial port could not be opened or configured.
+    #[error("servo bus {port}: cannot open: {reason}")]
+    Open {
+        /// Port path.
+        port: String,
+        /// What went wrong.
+        reason: String,
+    },
+    /// A step of the start-up sequence failed for one servo.
+    #[error("servo {id}: start-up step '{step}' failed: {reason}")]
+    Startup {
+        /// Dynamixel id.
+        id: u8,
+        /// Which step (ping, model check, torque off, …).
+        step: &'static str,
+        /// What went wrong.
+        reason: String,
+    },
+    /// A servo did not answer before the cycle's deadline.
+    #[error("servo {id}: no reply before the cycle deadline")]
+    Timeout {
+        /// Dynamixel id.
+        id: u8,
+    },
+    /// A reply was malformed (CRC, length, wrong id).
+    #[error("servo {id}: bad reply: {reason}")]
+    Protocol {
+        /// Dynamixel id.
+        id: u8,
+        /// What was wrong.
+        reason: String,
+    },
+    /// The servo reported an error in its status packet.
+    #[error("servo {id}: status error {code:#04x}{}", if *.hardware_alert { " (hardware alert)" } else { "" })]
+    Status {
+        /// Dynamixel id.
+        id: u8,
+        /// Error field of the status packet.
+        code: u8,
+        /// Alert bit: a hardware error is latched.
+        hardware_alert: bool,
+    },
+    /// Any other I/O failure.
+    #[error("servo bus: {0}")]
+    Io(#[from] std::io::Error),
+}
+
+/// The arm's servo chain.
+pub trait JointBus: Send {
+    /// Read joint positions and velocities (one sync read).
+    fn read_state(&mut self) -> Result<JointState, BusError>;
+
+    /// Command joint velocities, rad/s (one sync write). The implementation
+    /// clamps to the servos' velocity limit; the caller has already applied
+    /// the safety rules.
+    fn write_velocities(&mut self, qdot: &JointVec) -> Result<(), BusError>;
+
+    /// Zero velocity on every joint; torque stays on unless configured
+    /// otherwise (the arm holds its pose and the camera).
+    fn stop(&mut self) -> Result<(), BusError>;
+
+    /// Health of every joint servo.
+    fn health(&mut self) -> Result<[ServoHealth; N_JOINTS], BusError>;
+}
