@@ -1,0 +1,145 @@
+//! Typed configuration of `ibvsd`: one TOML file, parsed strictly and
+//! validated before anything touches hardware.
+//!
+//! Every section and key has a default (the paper's simulated setup, with
+//! the real robot's bus settings), so an empty file is a valid config; every
+//! struct denies unknown keys, so a typo is an error rather than a silently
+//! ignored setting. After parsing, [`Config::validate`] checks ranges and
+//! cross-section consistency (no NaN anywhere, four in-image corners, joint
+//! limits, Dynamixel ids and bauds, watchdog units ...). Failures are a
+//! [`ConfigError`] naming the file, the key path and the reason.
+//!
+//! Pixel quantities (`ibvs.desired`, `ibvs.convergence_px`,
+//! `safety.max_corner_jump_px`) are at the intrinsics' calibration
+//! resolution, `camera.intrinsics.width × height`.
+
+mod camera;
+mod check;
+mod detector;
+mod error;
+mod ibvs;
+mod robot;
+mod runtime;
+mod servo;
+mod sim;
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+pub use camera::{CameraConfig, CameraSource, Crop, Intrinsics, PixelFormat};
+pub use detector::{DetectorConfig, DetectorKind};
+pub use error::{ConfigError, Invalid, Location};
+pub use ibvs::{AdaptiveGain, Depth, DesiredFeatures, Gain, IbvsConfig, Interaction, Law};
+pub use robot::{CameraMount, DhRow, MAX_VELOCITY_LIMIT, RobotConfig, Rotation};
+pub use runtime::{CtlConfig, LoopConfig, TelemetryConfig};
+pub use servo::{DYNAMIXEL_BAUDS, MAX_SERVO_ID, SafetyConfig, ServoBackend, ServoConfig};
+pub use sim::SimConfig;
+
+/// The simulator config, embedded in the binary (`ibvsd run --sim`).
+pub const EMBEDDED_SIM_TOML: &str = include_str!("../../config/sim.toml");
+
+/// Origin name used in errors about [`EMBEDDED_SIM_TOML`].
+pub const EMBEDDED_SIM_NAME: &str = "<embedded config/sim.toml>";
+
+/// The whole daemon configuration.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Config {
+    /// `[loop]`: control rate and scheduling.
+    #[serde(rename = "loop")]
+    pub control_loop: LoopConfig,
+    /// `[camera]`: frame source and intrinsics.
+    pub camera: CameraConfig,
+    /// `[detector]`: keypoint detector.
+    pub detector: DetectorConfig,
+    /// `[ibvs]`: control law and goal.
+    pub ibvs: IbvsConfig,
+    /// `[robot]`: kinematics, limits, camera mount.
+    pub robot: RobotConfig,
+    /// `[safety]`: supervisor limits.
+    pub safety: SafetyConfig,
+    /// `[servo]`: Dynamixel bus.
+    pub servo: ServoConfig,
+    /// `[telemetry]`: State publisher.
+    pub telemetry: TelemetryConfig,
+    /// `[ctl]`: operator socket.
+    pub ctl: CtlConfig,
+    /// `[sim]`: simulated world.
+    pub sim: SimConfig,
+}
+
+impl Config {
+    /// Read, parse and validate the file at `path`.
+    pub fn load(path: impl AsRef<Path>) -> Result<Config, ConfigError> {
+        let path = path.as_ref();
+        let file = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            file: file.clone(),
+            source,
+        })?;
+        Config::from_str(&text, &file)
+    }
+
+    /// Parse and validate `text`; `origin` names it in errors (a path, or
+    /// something like `<stdin>`).
+    pub fn from_str(text: &str, origin: &str) -> Result<Config, ConfigError> {
+        let de =
+            toml::Deserializer::parse(text).map_err(|e| error::from_syntax(origin, text, &e))?;
+        let config: Config =
+            serde_path_to_error::deserialize(de).map_err(|e| error::from_serde(origin, text, e))?;
+        config.validate(origin)?;
+        Ok(config)
+    }
+
+    /// The embedded simulator config (config/sim.toml at build time).
+    pub fn embedded_sim() -> Result<Config, ConfigError> {
+        Config::from_str(EMBEDDED_SIM_TOML, EMBEDDED_SIM_NAME)
+    }
+
+    /// The resolved config as TOML, every default written out. Parsing it
+    /// gives back an equal `Config`.
+    pub fn to_toml_string(&self) -> Result<String, ConfigError> {
+        toml::to_string_pretty(self).map_err(|e| ConfigError::Serialize {
+            file: String::new(),
+            message: e.to_string(),
+        })
+    }
+
+    /// Check ranges and consistency; `origin` names the config in the error.
+    /// [`Config::from_str`] already calls this; call it again after changing
+    /// a config in code (e.g. from command-line overrides).
+    pub fn validate(&self, origin: &str) -> Result<(), ConfigError> {
+        self.check().map_err(|e| e.in_file(origin))
+    }
+
+    fn check(&self) -> check::Check {
+        let doc = toml::Value::try_from(self)
+            .map_err(|e| Invalid::new("", format!("cannot inspect config: {e}")))?;
+        check::all_finite(&doc)?;
+        self.control_loop.validate()?;
+        let period_s = 1.0 / self.control_loop.rate_hz;
+        self.camera.validate()?;
+        self.detector.validate(self.camera.source)?;
+        self.robot.validate()?;
+        let limits = &self.robot.joint_limits;
+        let k = &self.camera.intrinsics;
+        self.ibvs.validate([k.width, k.height], limits, period_s)?;
+        self.safety.validate(self.robot.velocity_limit, limits)?;
+        self.servo.validate(period_s)?;
+        self.telemetry.validate()?;
+        self.ctl.validate()?;
+        self.sim.validate(limits)?;
+        check::ensure(
+            self.camera.source != CameraSource::Sim || self.servo.backend == ServoBackend::Sim,
+            "camera.source",
+            || {
+                "\"sim\" renders from the mock arm's true pose: it needs servo.backend = \"sim\""
+                    .into()
+            },
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,218 @@
+//! `[servo]` (the Dynamixel bus) and `[safety]` (the supervisor's limits).
+
+use std::path::PathBuf;
+
+use serde::{Deserialize, Serialize};
+
+use super::check::{Check, ensure, in_range, non_negative, per_joint, positive};
+use crate::servo::N_JOINTS;
+
+/// Which bus the joints are on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ServoBackend {
+    /// A real serial port (U2D2) at `servo.port`.
+    Serial,
+    /// The mock servo chain of `ibvs-sim` on a pseudo-terminal; the daemon's
+    /// real Dynamixel code talks to it byte for byte. `servo.port` is
+    /// ignored (the pty is created at start).
+    Sim,
+}
+
+/// Baud rates an XM430 supports (its Baud Rate register, values 0–7).
+pub const DYNAMIXEL_BAUDS: [u32; 8] = [
+    9_600, 57_600, 115_200, 1_000_000, 2_000_000, 3_000_000, 4_000_000, 4_500_000,
+];
+
+/// Highest usable Dynamixel id (253 is reserved, 254 is broadcast).
+pub const MAX_SERVO_ID: u8 = 252;
+
+/// `[servo]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ServoConfig {
+    /// "sim" (default: a config that does not ask for hardware never opens
+    /// a serial port) or "serial".
+    pub backend: ServoBackend,
+    /// Serial device. Default "/dev/ttyUSB0" (U2D2; set its latency_timer
+    /// to 1).
+    pub port: PathBuf,
+    /// Bits per second, one of the XM430 rates. Default 1000000.
+    pub baud: u32,
+    /// Dynamixel ids of joints 1–4, in joint order. Default [11, 12, 13, 14].
+    #[serde(deserialize_with = "per_joint")]
+    pub ids: [u8; N_JOINTS],
+    /// Gripper id (kept in current-based position mode, not a joint).
+    /// Default 15.
+    pub gripper_id: u8,
+    /// Dynamixel protocol version; only 2 (default) is supported.
+    pub protocol: u8,
+    /// Return Delay Time written to the servos, µs (2 µs units, ≤ 508).
+    /// Default 0: every µs of delay is bus time in each cycle.
+    pub return_delay_us: u16,
+    /// Bus Watchdog, ms: a servo that hears nothing for this long stops, so
+    /// a killed daemon stops the arm. Multiple of 20, at most 2540 (127 ×
+    /// 20 ms); 0 turns it off. Default 100.
+    pub bus_watchdog_ms: u16,
+    /// Time the bus transaction of one cycle may take, µs; a reply later
+    /// than this counts as missing instead of stalling the loop. Must be
+    /// below the control period. Default 3000.
+    pub cycle_deadline_us: u32,
+}
+
+impl Default for ServoConfig {
+    fn default() -> Self {
+        ServoConfig {
+            backend: ServoBackend::Sim,
+            port: PathBuf::from("/dev/ttyUSB0"),
+            baud: 1_000_000,
+            ids: [11, 12, 13, 14],
+            gripper_id: 15,
+            protocol: 2,
+            return_delay_us: 0,
+            bus_watchdog_ms: 100,
+            cycle_deadline_us: 3000,
+        }
+    }
+}
+
+impl ServoConfig {
+    pub(crate) fn validate(&self, period_s: f64) -> Check {
+        if self.backend == ServoBackend::Serial {
+            ensure(!self.port.as_os_str().is_empty(), "servo.port", || {
+                "backend = \"serial\" needs a serial device".into()
+            })?;
+        }
+        ensure(DYNAMIXEL_BAUDS.contains(&self.baud), "servo.baud", || {
+            format!(
+                "{} is not a Dynamixel baud rate; use one of {DYNAMIXEL_BAUDS:?}",
+                self.baud
+            )
+        })?;
+        for (i, &id) in self.ids.iter().enumerate() {
+            let path = format!("servo.ids[{i}]");
+            in_range(&path, id, 0, MAX_SERVO_ID)?;
+            if let Some(j) = self.ids[..i].iter().position(|&o| o == id) {
+                return Err(super::Invalid::new(
+                    path,
+                    format!("id {id} is used twice (also servo.ids[{j}]); ids must be unique"),
+                ));
+            }
+        }
+        in_range("servo.gripper_id", self.gripper_id, 0, MAX_SERVO_ID)?;
+        ensure(
+            !self.ids.contains(&self.gripper_id),
+            "servo.gripper_id",
+            || format!("id {} is also a joint id in servo.ids", self.gripper_id),
+        )?;
+        ensure(self.protocol == 2, "servo.protocol", || {
+            format!(
+                "only Dynamixel Protocol 2.0 is supported, got {}",
+                self.protocol
+            )
+        })?;
+        ensure(
+            self.return_delay_us % 2 == 0 && self.return_delay_us <= 508,
+            "servo.return_delay_us",
+            || {
+                format!(
+                    "must be an even number of µs <= 508 (register in 2 µs units), got {}",
+                    self.return_delay_us
+                )
+            },
+        )?;
+        let w = self.bus_watchdog_ms;
+        ensure(w % 20 == 0, "servo.bus_watchdog_ms", || {
+            format!("must be a multiple of 20 ms (the register's unit), got {w}")
+        })?;
+        ensure(w <= 127 * 20, "servo.bus_watchdog_ms", || {
+            format!("must be <= 2540 ms (127 × 20 ms), got {w}")
+        })?;
+        let period_ms = period_s * 1e3;
+        ensure(
+            w == 0 || f64::from(w) > period_ms,
+            "servo.bus_watchdog_ms",
+            || {
+                format!(
+                    "{w} ms would trip between two cycles ({period_ms} ms apart); use more or 0 (off)"
+                )
+            },
+        )?;
+        let deadline_s = f64::from(self.cycle_deadline_us) * 1e-6;
+        ensure(
+            self.cycle_deadline_us > 0 && deadline_s < period_s,
+            "servo.cycle_deadline_us",
+            || {
+                format!(
+                    "must be > 0 and below the control period ({} µs), got {}",
+                    period_s * 1e6,
+                    self.cycle_deadline_us
+                )
+            },
+        )
+    }
+}
+
+/// `[safety]`: limits the supervisor enforces on every command.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SafetyConfig {
+    /// The camera origin must stay this many metres above the table plane
+    /// (z = 0 in the base frame); motion that lowers it further is refused.
+    /// Default 0.05.
+    pub min_camera_height_m: f64,
+    /// Corners that move more than this many pixels (intrinsics
+    /// resolution) between two detections are rejected as implausible.
+    /// Default 120.
+    pub max_corner_jump_px: f64,
+    /// Joint speed cap, rad/s: a command above it is scaled down as a whole
+    /// (direction kept). ≤ robot.velocity_limit. Default 1.0.
+    #[serde(deserialize_with = "per_joint")]
+    pub max_joint_speed: [f64; N_JOINTS],
+    /// A joint within this many rad of a limit and moving towards it is
+    /// held and the law re-solved without it. Default 0.05.
+    pub joint_limit_margin_rad: f64,
+    /// Consecutive failed bus cycles before fault mode. Default 5.
+    pub max_bus_errors: u32,
+    /// On stop (SIGINT/SIGTERM, `ctl stop`) also switch torque off. Default
+    /// false: the arm would drop with the camera.
+    pub torque_off_on_stop: bool,
+}
+
+impl Default for SafetyConfig {
+    fn default() -> Self {
+        SafetyConfig {
+            min_camera_height_m: 0.05,
+            max_corner_jump_px: 120.0,
+            max_joint_speed: [1.0; N_JOINTS],
+            joint_limit_margin_rad: 0.05,
+            max_bus_errors: 5,
+            torque_off_on_stop: false,
+        }
+    }
+}
+
+impl SafetyConfig {
+    pub(crate) fn validate(&self, velocity_limit: f64, limits: &[[f64; 2]; N_JOINTS]) -> Check {
+        non_negative("safety.min_camera_height_m", self.min_camera_height_m, "m")?;
+        positive("safety.max_corner_jump_px", self.max_corner_jump_px, "px")?;
+        for (i, &s) in self.max_joint_speed.iter().enumerate() {
+            let path = format!("safety.max_joint_speed[{i}]");
+            positive(&path, s, "rad/s")?;
+            ensure(s <= velocity_limit, &path, || {
+                format!("{s} rad/s exceeds robot.velocity_limit ({velocity_limit} rad/s)")
+            })?;
+        }
+        let m = self.joint_limit_margin_rad;
+        non_negative("safety.joint_limit_margin_rad", m, "rad")?;
+        for (i, &[lo, hi]) in limits.iter().enumerate() {
+            ensure(2.0 * m < hi - lo, "safety.joint_limit_margin_rad", || {
+                format!(
+                    "{m} rad leaves no room in joint {} range [{lo}, {hi}]",
+                    i + 1
+                )
+            })?;
+        }
+        in_range("safety.max_bus_errors", self.max_bus_errors, 1, 10_000)
+    }
+}

@@ -1,0 +1,59 @@
+//! `[sim]`: the simulated world (used when camera.source or servo.backend
+//! is "sim").
+
+use serde::{Deserialize, Serialize};
+
+use super::check::{Check, arr, in_range, per_joint, positive};
+use crate::servo::{JointVec, N_JOINTS};
+
+/// `[sim]`. Defaults are the paper's experiment.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SimConfig {
+    /// Tea bag length (along base x at yaw 0) and width, metres. Default
+    /// (0.065, 0.05).
+    #[serde(deserialize_with = "arr")]
+    pub tea_bag_size: [f64; 2],
+    /// Centre of the tea bag in the base frame, metres; z = 0 is the table.
+    /// Default (0.27, 0, 0).
+    #[serde(deserialize_with = "arr")]
+    pub tea_bag_centre: [f64; 3],
+    /// Rotation of the tea bag about the table normal, rad. Default 0.
+    pub tea_bag_yaw: f64,
+    /// Joint angles at start, rad (ROBOTIS convention). Default q* + (0.10,
+    /// 0.05, −0.05, −0.10) = (0.10, 0.05, −0.45, 1.50).
+    #[serde(deserialize_with = "per_joint")]
+    pub q0: JointVec,
+    /// In lockstep, render (and detect) one frame every this many control
+    /// cycles; 1 (default) gives fresh features every cycle, as in the
+    /// paper's simulation.
+    pub render_every: u32,
+    /// Seed of every random choice in the sim (noise, faults). Default 0.
+    pub seed: u64,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        SimConfig {
+            tea_bag_size: [0.065, 0.05],
+            tea_bag_centre: [0.27, 0.0, 0.0],
+            tea_bag_yaw: 0.0,
+            q0: [0.10, 0.05, -0.45, 1.50],
+            render_every: 1,
+            seed: 0,
+        }
+    }
+}
+
+impl SimConfig {
+    pub(crate) fn validate(&self, limits: &[[f64; 2]; N_JOINTS]) -> Check {
+        positive("sim.tea_bag_size[0]", self.tea_bag_size[0], "m")?;
+        positive("sim.tea_bag_size[1]", self.tea_bag_size[1], "m")?;
+        for (i, &c) in self.tea_bag_centre.iter().enumerate() {
+            in_range(&format!("sim.tea_bag_centre[{i}]"), c, -2.0, 2.0)?;
+        }
+        super::ibvs::check_within_limits("sim.q0", &self.q0, limits)?;
+        in_range("sim.render_every", self.render_every, 1, 100_000)?;
+        in_range("sim.seed", self.seed, 0, i64::MAX as u64)
+    }
+}
