@@ -1,1 +1,113 @@
-fn main() {}
+//! `ibvsd`: the daemon's command-line entry point.
+//!
+//! Each subcommand is a variant of [`Command`] with its own argument struct
+//! and a `run` function returning [`Outcome`]; adding one (run, detect,
+//! render, dataset, eval, ctl ...) is a variant, a struct and a match arm.
+//! Exit codes: 0 success, 1 runtime failure, 2 bad configuration or usage
+//! (clap also uses 2 for usage errors). Errors are printed as one
+//! `error: ...` line on stderr, never as a panic or a backtrace.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Args, Parser, Subcommand};
+use ibvsd::config::{Config, ConfigError};
+use tracing_subscriber::EnvFilter;
+
+/// Image-based visual servoing daemon for the OpenMANIPULATOR-X.
+#[derive(Debug, Parser)]
+#[command(name = "ibvsd", version, about, long_about = None)]
+struct Cli {
+    /// Log filter (tracing EnvFilter syntax), overriding RUST_LOG; e.g.
+    /// `info`, `ibvsd=debug`.
+    #[arg(long, global = true, value_name = "FILTER")]
+    log: Option<String>,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Parse and validate a config file; print it with every default filled in.
+    CheckConfig(CheckConfigArgs),
+}
+
+/// Why a subcommand failed, and with which exit code.
+#[derive(Debug)]
+enum Failure {
+    /// The configuration is invalid (exit 2).
+    Config(ConfigError),
+    /// Anything else (exit 1).
+    Runtime(anyhow::Error),
+}
+
+impl From<ConfigError> for Failure {
+    fn from(e: ConfigError) -> Self {
+        Failure::Config(e)
+    }
+}
+
+impl From<anyhow::Error> for Failure {
+    fn from(e: anyhow::Error) -> Self {
+        Failure::Runtime(e)
+    }
+}
+
+type Outcome = Result<(), Failure>;
+
+impl Command {
+    fn run(self) -> Outcome {
+        match self {
+            Command::CheckConfig(args) => args.run(),
+        }
+    }
+}
+
+#[derive(Debug, Args)]
+struct CheckConfigArgs {
+    /// The TOML config file.
+    file: PathBuf,
+}
+
+impl CheckConfigArgs {
+    fn run(self) -> Outcome {
+        let config = Config::load(&self.file)?;
+        tracing::debug!(file = %self.file.display(), "config is valid");
+        let text = config.to_toml_string()?;
+        print!("{text}");
+        Ok(())
+    }
+}
+
+/// Logs go to stderr so that stdout stays machine-readable (check-config
+/// prints TOML there).
+fn init_logging(filter: Option<&str>) {
+    let filter = match filter {
+        Some(f) => EnvFilter::try_new(f),
+        None => EnvFilter::try_from_default_env().or_else(|_| EnvFilter::try_new("info")),
+    };
+    let filter = filter.unwrap_or_else(|e| {
+        eprintln!("warning: bad log filter ({e}); using `info`");
+        EnvFilter::new("info")
+    });
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .init();
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    init_logging(cli.log.as_deref());
+    match cli.command.run() {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(Failure::Config(e)) => {
+            eprintln!("error: {e}");
+            ExitCode::from(2)
+        }
+        Err(Failure::Runtime(e)) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(1)
+        }
+    }
+}

@@ -161,7 +161,7 @@ impl CameraConfig {
         in_range("camera.width", self.width, 1, 16384)?;
         in_range("camera.height", self.height, 1, 16384)?;
         if self.crop == Crop::LeftHalf {
-            ensure(self.width % 2 == 0, "camera.width", || {
+            ensure(self.width.is_multiple_of(2), "camera.width", || {
                 format!(
                     "crop = \"left-half\" needs an even width, got {}",
                     self.width

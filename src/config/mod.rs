@@ -100,7 +100,7 @@ impl Config {
     /// The resolved config as TOML, every default written out. Parsing it
     /// gives back an equal `Config`.
     pub fn to_toml_string(&self) -> Result<String, ConfigError> {
-        toml::to_string_pretty(self).map_err(|e| ConfigError::Serialize {
+        toml::to_string(self).map_err(|e| ConfigError::Serialize {
             file: String::new(),
             message: e.to_string(),
         })

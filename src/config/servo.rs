@@ -112,7 +112,7 @@ impl ServoConfig {
             )
         })?;
         ensure(
-            self.return_delay_us % 2 == 0 && self.return_delay_us <= 508,
+            self.return_delay_us.is_multiple_of(2) && self.return_delay_us <= 508,
             "servo.return_delay_us",
             || {
                 format!(
@@ -122,7 +122,7 @@ impl ServoConfig {
             },
         )?;
         let w = self.bus_watchdog_ms;
-        ensure(w % 20 == 0, "servo.bus_watchdog_ms", || {
+        ensure(w.is_multiple_of(20), "servo.bus_watchdog_ms", || {
             format!("must be a multiple of 20 ms (the register's unit), got {w}")
         })?;
         ensure(w <= 127 * 20, "servo.bus_watchdog_ms", || {

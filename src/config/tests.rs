@@ -209,11 +209,9 @@ fn desired_corners() {
 
 #[test]
 fn desired_depth_needs_desired_joints() {
-    let text = format!(
-        "[ibvs]\ndepth = \"desired\"\n[ibvs.desired]\ncorners = \
-         [[500, 300], [780, 302], [778, 500], [502, 498]]\n"
-    );
-    invalid(&text, "ibvs.depth", "desired joints");
+    let text = "[ibvs]\ndepth = \"desired\"\n[ibvs.desired]\ncorners = \
+         [[500, 300], [780, 302], [778, 500], [502, 498]]\n";
+    invalid(text, "ibvs.depth", "desired joints");
     assert!(parse("[ibvs]\ndepth = \"desired\"\n").is_ok());
     invalid(
         "[ibvs]\ndepth = { constant = { z = 0 } }\n",
