@@ -74,6 +74,10 @@ impl CheckConfigArgs {
         let config = Config::load(&self.file)?;
         tracing::debug!(file = %self.file.display(), "config is valid");
         let text = config.to_toml_string()?;
+        let unset = config.unset_optional_keys();
+        if !unset.is_empty() {
+            println!("# Unset optional keys: {}", unset.join(", "));
+        }
         print!("{text}");
         Ok(())
     }

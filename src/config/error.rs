@@ -89,14 +89,24 @@ pub enum ConfigError {
         message: String,
     },
     /// Well-typed but out of range or inconsistent (found by validation).
-    #[error("{file}: {}: invalid value: {reason}", display_path(.path))]
+    #[error(
+        "{file}{}: {}: invalid value: {reason}{}",
+        display_loc(.location),
+        display_path(.path),
+        if *.defaulted { " (the key is not in the file: this is its default)" } else { "" }
+    )]
     Invalid {
         /// The file (or origin name).
         file: String,
+        /// Where the value is written, when it is in the text.
+        location: Option<Location>,
         /// Key path of the offending value, e.g. `servo.bus_watchdog_ms`.
         path: String,
         /// What is wrong and what is allowed.
         reason: String,
+        /// The key is absent from the text: the offending value is its
+        /// default (the conflict is with another key that was set).
+        defaulted: bool,
     },
     /// The resolved config could not be written back as TOML (a bug).
     #[error("{file}: cannot serialise resolved config: {message}")]
@@ -159,14 +169,59 @@ impl Invalid {
         }
     }
 
-    /// Attach the file name.
+    /// Attach the file name (no text to point into).
     pub fn in_file(self, file: &str) -> ConfigError {
         ConfigError::Invalid {
             file: file.to_owned(),
+            location: None,
+            path: self.path,
+            reason: self.reason,
+            defaulted: false,
+        }
+    }
+
+    /// Attach the file name and, from the config `text`, where the value
+    /// is written (or that it is not, i.e. it is a default).
+    pub fn in_text(self, file: &str, text: &str) -> ConfigError {
+        let found = if self.path.is_empty() {
+            None
+        } else {
+            span_of(text, &self.path)
+        };
+        ConfigError::Invalid {
+            file: file.to_owned(),
+            location: found.map(|s| Location::of_offset(text, s)),
+            defaulted: !self.path.is_empty() && found.is_none(),
             path: self.path,
             reason: self.reason,
         }
     }
+}
+
+/// Byte offset where the value at key path `path` (`a.b[2].c`) is written
+/// in `text`, if it is.
+fn span_of(text: &str, path: &str) -> Option<usize> {
+    let root = toml::de::DeTable::parse(text).ok()?;
+    let root = toml::de::DeValue::Table(root.into_inner());
+    let mut value = &root;
+    let mut span = None;
+    for segment in path.split('.') {
+        let (key, indices) = match segment.find('[') {
+            Some(i) => (&segment[..i], &segment[i..]),
+            None => (segment, ""),
+        };
+        if !key.is_empty() {
+            let v = value.get(key)?;
+            span = Some(v.span().start);
+            value = v.get_ref();
+        }
+        for index in indices.split(['[', ']']).filter(|s| !s.is_empty()) {
+            let v = value.get(index.parse::<usize>().ok()?)?;
+            span = Some(v.span().start);
+            value = v.get_ref();
+        }
+    }
+    span
 }
 
 /// Turn a serde error with its path into a [`ConfigError`].
@@ -272,6 +327,29 @@ mod tests {
         let text = "[loop]\nrate_hz = 1\n[[robot.dh]]\na = \n";
         assert_eq!(enclosing_table(text, text.len()), "robot.dh");
         assert_eq!(enclosing_table(text, 3), "");
+    }
+
+    #[test]
+    fn span_of_finds_nested_values() {
+        let text = "[ibvs.desired]\ncorners = [[1, 2], [3, 4]]\n[[robot.dh]]\na = 1\n[[robot.dh]]\na = 2\n";
+        let at = |p| span_of(text, p).map(|s| Location::of_offset(text, s));
+        assert_eq!(
+            at("ibvs.desired.corners[1]"),
+            Some(Location {
+                line: 2,
+                column: 20
+            })
+        );
+        assert_eq!(
+            at("ibvs.desired.corners[1][0]"),
+            Some(Location {
+                line: 2,
+                column: 21
+            })
+        );
+        assert_eq!(at("robot.dh[1].a").map(|l| l.line), Some(6));
+        assert_eq!(at("robot.dh[2]"), None);
+        assert_eq!(at("loop.rate_hz"), None);
     }
 
     #[test]

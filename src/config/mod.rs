@@ -88,7 +88,7 @@ impl Config {
             toml::Deserializer::parse(text).map_err(|e| error::from_syntax(origin, text, &e))?;
         let config: Config =
             serde_path_to_error::deserialize(de).map_err(|e| error::from_serde(origin, text, e))?;
-        config.validate(origin)?;
+        config.check().map_err(|e| e.in_text(origin, text))?;
         Ok(config)
     }
 
@@ -104,6 +104,28 @@ impl Config {
             file: String::new(),
             message: e.to_string(),
         })
+    }
+
+    /// Optional keys that are unset (TOML has no null, so the resolved
+    /// output cannot show them): for a comment in `check-config`.
+    pub fn unset_optional_keys(&self) -> Vec<&'static str> {
+        [
+            (
+                "loop.cpu_affinity",
+                self.control_loop.cpu_affinity.is_none(),
+            ),
+            ("camera.replay_path", self.camera.replay_path.is_none()),
+            (
+                "camera.intrinsics.distortion",
+                self.camera.intrinsics.distortion.is_none(),
+            ),
+            ("detector.model", self.detector.model.is_none()),
+            ("detector.ort_library", self.detector.ort_library.is_none()),
+            ("ctl.group", self.ctl.group.is_none()),
+        ]
+        .into_iter()
+        .filter_map(|(k, unset)| unset.then_some(k))
+        .collect()
     }
 
     /// Check ranges and consistency; `origin` names the config in the error.

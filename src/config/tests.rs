@@ -15,6 +15,7 @@ fn invalid(text: &str, path: &str, reason: &str) {
             file,
             path: p,
             reason: r,
+            ..
         }) => {
             assert_eq!(file, "test.toml");
             assert_eq!(p, path, "reason: {r}");
@@ -115,6 +116,29 @@ fn non_finite_values_anywhere_are_rejected() {
         "robot.dh[3].d",
         "finite",
     );
+}
+
+#[test]
+fn validation_errors_point_at_the_line_or_say_default() {
+    let e = parse("[servo]\nids = [11,\n  12, 12, 14]\n").unwrap_err();
+    assert!(
+        matches!(&e, ConfigError::Invalid { location: Some(l), defaulted: false, .. }
+        if l.line == 3 && l.column == 7),
+        "{e}"
+    );
+    assert!(
+        e.to_string()
+            .starts_with("test.toml:3:7: servo.ids[2]: invalid value"),
+        "{e}"
+    );
+    // rate_hz = 500 makes the default cycle deadline (3000 µs) too long.
+    let e = parse("[loop]\nrate_hz = 500\n").unwrap_err();
+    assert!(
+        matches!(&e, ConfigError::Invalid { location: None, defaulted: true, path, .. }
+        if path == "servo.cycle_deadline_us"),
+        "{e}"
+    );
+    assert!(e.to_string().contains("this is its default"), "{e}");
 }
 
 #[test]
@@ -524,4 +548,14 @@ fn resolved_toml_round_trips() {
         let back = Config::from_str(&text, "resolved").unwrap_or_else(|e| panic!("{e}\n{text}"));
         assert_eq!(back, c, "{text}");
     }
+}
+
+#[test]
+fn unset_optionals_are_listed() {
+    let c = Config::default();
+    assert_eq!(c.unset_optional_keys().len(), 6);
+    let c = parse("[ctl]\ngroup = \"ibvsd\"\n[loop]\ncpu_affinity = [1]\n").unwrap();
+    let unset = c.unset_optional_keys();
+    assert!(!unset.contains(&"ctl.group") && !unset.contains(&"loop.cpu_affinity"));
+    assert!(unset.contains(&"detector.model"));
 }
