@@ -40,7 +40,7 @@ const BAD: &[(&str, &[&str])] = &[
     ),
     (
         "nan_gain.toml",
-        &["ibvs.gain", "must be a finite number, got NaN"],
+        &[":3:8:", "ibvs.gain", "must be a finite number, got NaN"],
     ),
     (
         "inf_focal_length.toml",
@@ -48,7 +48,7 @@ const BAD: &[(&str, &[&str])] = &[
     ),
     (
         "negative_rate.toml",
-        &["loop.rate_hz", "(0, 1000] Hz, got -200"],
+        &[":2:11:", "loop.rate_hz", "(0, 1000] Hz, got -200"],
     ),
     (
         "three_corners.toml",
@@ -56,7 +56,11 @@ const BAD: &[(&str, &[&str])] = &[
     ),
     (
         "corner_outside_image.toml",
-        &["ibvs.desired.corners[3]", "outside the 1280×720 image"],
+        &[
+            ":6:60:",
+            "ibvs.desired.corners[3]",
+            "outside the 1280×720 image",
+        ],
     ),
     ("desired_both.toml", &["ibvs.desired", "not both"]),
     (
@@ -74,7 +78,7 @@ const BAD: &[(&str, &[&str])] = &[
     ),
     (
         "duplicate_ids.toml",
-        &["servo.ids[2]", "id 12 is used twice"],
+        &[":2:16:", "servo.ids[2]", "id 12 is used twice"],
     ),
     (
         "joint_limit_min_gt_max.toml",
@@ -90,7 +94,11 @@ const BAD: &[(&str, &[&str])] = &[
     ),
     (
         "truth_on_real_camera.toml",
-        &["detector.kind", "camera.source = \"sim\""],
+        &[
+            "detector.kind",
+            "camera.source = \"sim\"",
+            "this is its default",
+        ],
     ),
     ("missing.toml", &["cannot read config file", "No such file"]),
 ];
