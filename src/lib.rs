@@ -10,6 +10,7 @@ pub mod camera;
 pub mod clock;
 pub mod config;
 pub mod detect;
+pub mod experiment;
 pub mod ibvs;
 pub mod keypoints;
 pub mod kinematics;
