@@ -28,7 +28,7 @@ pub enum ExperimentError {
         #[source]
         source: IbvsError,
     },
-    /// The start or goal pose is outside the joint limits.
+    /// The start pose is outside the joint limits.
     #[error("{which}: {source}")]
     Pose {
         which: &'static str,
@@ -86,7 +86,9 @@ pub struct ExperimentConfig {
     pub limits: JointLimits<OMX_JOINTS>,
     pub intrinsics: Intrinsics,
     pub target: Target,
-    /// Goal joint vector: desired corners are those seen here.
+    /// Goal joint vector: desired corners are those seen here. It may lie
+    /// outside the limits (an unreachable goal; the arm then stops at the
+    /// best pose the limits allow).
     pub q_star: [f64; 4],
     /// Start joint vector.
     pub q0: [f64; 4],
@@ -170,9 +172,6 @@ pub fn run(cfg: &ExperimentConfig) -> Result<ExperimentResult, ExperimentError> 
     if !(cfg.dt.is_finite() && cfg.dt > 0.0) {
         return Err(ExperimentError::Setting("dt"));
     }
-    cfg.limits
-        .check(&cfg.q_star)
-        .map_err(|source| ExperimentError::Pose { which: "q_star", source })?;
     cfg.limits
         .check(&cfg.q0)
         .map_err(|source| ExperimentError::Pose { which: "q0", source })?;

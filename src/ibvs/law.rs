@@ -52,7 +52,7 @@ pub fn task_law(
     let (jm, n_held) = zero_held(*jc, held);
     let a = l * jm;
     let (x, info) = damped_solve(a, e, n_held, damping)?;
-    let qdot = x * lambda;
+    let qdot = exact_zero_held(x * lambda, held);
     Ok(LawSolution {
         qdot,
         twist: jc * qdot,
@@ -79,7 +79,19 @@ pub fn paper_joints(
     damping: &Damping,
 ) -> Result<(SVector<f64, 4>, PinvInfo), IbvsError> {
     let (jm, n_held) = zero_held(*jc, held);
-    damped_solve(jm, v, n_held, damping)
+    let (x, info) = damped_solve(jm, v, n_held, damping)?;
+    Ok((exact_zero_held(x, held), info))
+}
+
+/// The SVD leaves round-off (~1e-17) in the held joints' entries; a held
+/// joint must get exactly zero.
+fn exact_zero_held(mut qdot: SVector<f64, 4>, held: &[bool; 4]) -> SVector<f64, 4> {
+    for (i, &h) in held.iter().enumerate() {
+        if h {
+            qdot[i] = 0.0;
+        }
+    }
+    qdot
 }
 
 /// Whole paper law for four joints.
