@@ -10,7 +10,8 @@ use nalgebra::Vector3;
 use thiserror::Error;
 
 use crate::ibvs::{
-    Controller, ControllerConfig, DepthPolicy, Gain, Goal, IbvsError, InteractionVariant, Intrinsics, Law,
+    Controller, ControllerConfig, DepthPolicy, Gain, Goal, IbvsError, InteractionVariant,
+    Intrinsics, Law,
 };
 use crate::keypoints::{Pixel, order_corners};
 use crate::kinematics::{Arm, JointLimits, KinematicsError, OMX_JOINTS, Pose};
@@ -141,12 +142,18 @@ impl ExperimentResult {
     /// ‖e‖ at time `t` (s) of a run with period `dt` (nearest sample).
     pub fn error_at(&self, t: f64, dt: f64) -> Option<f64> {
         let k = (t / dt).round();
-        (k >= 0.0).then(|| self.error_norms.get(k as usize).copied()).flatten()
+        (k >= 0.0)
+            .then(|| self.error_norms.get(k as usize).copied())
+            .flatten()
     }
 }
 
 /// Exact ordered corners and their depths seen from `camera`.
-pub fn observe(k: &Intrinsics, camera: &Pose, target: &Target) -> Result<([f64; 8], [f64; 4]), usize> {
+pub fn observe(
+    k: &Intrinsics,
+    camera: &Pose,
+    target: &Target,
+) -> Result<([f64; 8], [f64; 4]), usize> {
     let mut px = [[0.0; 2]; 4];
     let mut z = [0.0; 4];
     for (i, c) in target.corners().iter().enumerate() {
@@ -174,7 +181,10 @@ pub fn run(cfg: &ExperimentConfig) -> Result<ExperimentResult, ExperimentError> 
     }
     cfg.limits
         .check(&cfg.q0)
-        .map_err(|source| ExperimentError::Pose { which: "q0", source })?;
+        .map_err(|source| ExperimentError::Pose {
+            which: "q0",
+            source,
+        })?;
     let mut ctl = Controller::new(
         cfg.arm,
         cfg.intrinsics,

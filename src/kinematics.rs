@@ -170,8 +170,8 @@ impl<const N: usize> Chain<N> {
     /// Pose of the last link frame (the tool frame) in the base frame.
     pub fn forward(&self, q: &[f64; N]) -> Pose {
         let mut t = Pose::identity();
-        for i in 0..N {
-            t *= self.rows[i].transform(self.theta(i, q[i]));
+        for (i, &qi) in q.iter().enumerate() {
+            t *= self.rows[i].transform(self.theta(i, qi));
         }
         t
     }
@@ -257,9 +257,11 @@ impl CameraMount {
                 translation.z,
             ]));
         }
-        let err = (rotation.transpose() * rotation - Matrix3::identity()).abs().max()
+        let err = (rotation.transpose() * rotation - Matrix3::identity())
+            .abs()
+            .max()
             + (rotation.determinant() - 1.0).abs();
-        if !(err < 1e-6) {
+        if err.is_nan() || err >= 1e-6 {
             return Err(KinematicsError::BadRotation { error: err });
         }
         Ok(Self {
@@ -390,7 +392,11 @@ pub struct JointLimits<const N: usize> {
 
 impl<const N: usize> JointLimits<N> {
     /// Limits with `lower < upper` (finite) and a positive finite speed per joint.
-    pub fn new(lower: [f64; N], upper: [f64; N], max_speed: [f64; N]) -> Result<Self, KinematicsError> {
+    pub fn new(
+        lower: [f64; N],
+        upper: [f64; N],
+        max_speed: [f64; N],
+    ) -> Result<Self, KinematicsError> {
         for joint in 0..N {
             let (lo, hi, sp) = (lower[joint], upper[joint], max_speed[joint]);
             if !(lo.is_finite() && hi.is_finite() && lo < hi && sp.is_finite() && sp > 0.0) {
@@ -482,7 +488,11 @@ mod tests {
         rows[2].d = f64::NAN;
         assert!(matches!(
             Chain::new(rows, *omx.signs()),
-            Err(KinematicsError::NonFiniteDh { row: 2, name: "d", .. })
+            Err(KinematicsError::NonFiniteDh {
+                row: 2,
+                name: "d",
+                ..
+            })
         ));
         assert!(matches!(
             Chain::<4>::from_slices(&omx.rows()[..3], omx.signs()),

@@ -34,16 +34,21 @@ fn control_step_does_not_allocate() {
     let k = Intrinsics::zed_mini_320x180();
     let q_star = [0.0, 0.0, -0.4, 1.6];
     let q = [0.1, 0.05, -0.45, 1.5];
-    let (s_star, z_star) = observe(&k, &arm.camera_pose(&q_star), &Default::default()).expect("visible");
+    let (s_star, z_star) =
+        observe(&k, &arm.camera_pose(&q_star), &Default::default()).expect("visible");
     let (s, z) = observe(&k, &arm.camera_pose(&q), &Default::default()).expect("visible");
     let goal = Goal { s_star, z_star };
     // Joint 1 sits just above its (tight) lower limit and the goal pulls it
     // down, so the hold/re-solve path runs too.
     let mut lower = *JointLimits::open_manipulator_x().lower();
     lower[0] = 0.095;
-    let lim = JointLimits::new(lower, *JointLimits::open_manipulator_x().upper(), [4.8; 4]).expect("limits");
+    let lim = JointLimits::new(lower, *JointLimits::open_manipulator_x().upper(), [4.8; 4])
+        .expect("limits");
     for law in [Law::Task, Law::Paper] {
-        for depth in [DepthPolicy::Measured, DepthPolicy::Plane(Plane::horizontal(0.0))] {
+        for depth in [
+            DepthPolicy::Measured,
+            DepthPolicy::Plane(Plane::horizontal(0.0)),
+        ] {
             let mut ctl = Controller::new(
                 arm,
                 k,

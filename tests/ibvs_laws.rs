@@ -72,7 +72,12 @@ fn interaction_matrix_matches_finite_differences_of_projection() {
     let pts: Vec<[f64; 2]> = (0..4).map(|i| [s[2 * i], s[2 * i + 1]]).collect();
     let ld = interaction_px(&k, &pts, &z).expect("dyn");
     assert_eq!(ld.nrows(), 8);
-    assert!((ld - DMatrix::from_iterator(8, 6, l.iter().copied())).abs().max() < 1e-12);
+    assert!(
+        (ld - DMatrix::from_iterator(8, 6, l.iter().copied()))
+            .abs()
+            .max()
+            < 1e-12
+    );
     assert!(interaction_px(&k, &pts, &z[..3]).is_err());
     assert!(interaction_px(&k, &pts, &[0.1, -0.2, 0.1, 0.1]).is_err());
     // One point.
@@ -109,7 +114,10 @@ fn free_flying_camera_error_shrinks_by_one_minus_lambda_dt() {
         prev = now;
     }
     let expected = e0 * (1.0 - lambda * dt).powi(600);
-    assert!((prev / expected - 1.0).abs() < 0.1, "final error {prev} vs {expected}");
+    assert!(
+        (prev / expected - 1.0).abs() < 0.1,
+        "final error {prev} vs {expected}"
+    );
     // Same through the dynamic-size law.
     let (s, z) = observe(&k, &start);
     let pts: Vec<[f64; 2]> = (0..4).map(|i| [s[2 * i], s[2 * i + 1]]).collect();
@@ -117,12 +125,22 @@ fn free_flying_camera_error_shrinks_by_one_minus_lambda_dt() {
     let e = DVector::from_iterator(8, (0..8).map(|i| s_star[i] - s[i]));
     let (vd, _) = twist_law_dyn(&ld, &e, lambda, &Damping::default()).expect("dyn law");
     let es = SVector::<f64, 8>::from_fn(|i, _| e[i]);
-    let (vs, _) = paper_twist(&interaction_px4(&k, &s, &z), &es, lambda, &Damping::default()).expect("law");
+    let (vs, _) = paper_twist(
+        &interaction_px4(&k, &s, &z),
+        &es,
+        lambda,
+        &Damping::default(),
+    )
+    .expect("law");
     assert!((vd - DVector::from_iterator(6, vs.iter().copied())).norm() < 1e-12);
 }
 
 fn norm(a: &[f64; 8], b: &[f64; 8]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum::<f64>().sqrt()
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y) * (x - y))
+        .sum::<f64>()
+        .sqrt()
 }
 
 #[test]
@@ -152,11 +170,23 @@ fn pinv_damps_near_singularity_and_reports_condition() {
     assert!(x.norm() < 1e4, "damped solution stays bounded: {x:?}");
     // A zeroed (held) column is structural: not counted as singular.
     let a = SMatrix::<f64, 3, 2>::new(1.0, 0.0, 0.0, 0.0, 0.0, 0.0);
-    let (x, info) = damped_solve(a, &SVector::<f64, 3>::new(2.0, 1.0, 0.0), 1, &Damping::default()).expect("solve");
+    let (x, info) = damped_solve(
+        a,
+        &SVector::<f64, 3>::new(2.0, 1.0, 0.0),
+        1,
+        &Damping::default(),
+    )
+    .expect("solve");
     assert_eq!(info.cond, 1.0);
     assert!((x - SVector::<f64, 2>::new(2.0, 0.0)).norm() < 1e-12);
     // Unexpected rank loss is reported as infinite condition.
-    let (_, info) = damped_solve(a, &SVector::<f64, 3>::new(2.0, 1.0, 0.0), 0, &Damping::default()).expect("solve");
+    let (_, info) = damped_solve(
+        a,
+        &SVector::<f64, 3>::new(2.0, 1.0, 0.0),
+        0,
+        &Damping::default(),
+    )
+    .expect("solve");
     assert!(info.cond.is_infinite());
     // Non-finite input is an error, not a panic.
     let bad = SMatrix::<f64, 3, 2>::new(f64::NAN, 0.0, 0.0, 0.0, 0.0, 0.0);
@@ -196,7 +226,11 @@ fn plane_depths_equal_true_depths() {
         assert!((d - z[i]).abs() < 1e-12, "point {i}: {d} vs {z:?}");
     }
     // A plane behind the camera is not hit.
-    assert!(Plane::horizontal(1.0).depth_along(&cam, [0.0, 0.0]).is_none());
+    assert!(
+        Plane::horizontal(1.0)
+            .depth_along(&cam, [0.0, 0.0])
+            .is_none()
+    );
     assert!(Plane::new(Vector3::zeros(), 0.0).is_err());
 }
 

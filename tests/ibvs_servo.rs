@@ -3,7 +3,10 @@
 //! paper's experiment.
 
 use ibvsd::experiment::{self, ExperimentConfig, observe};
-use ibvsd::ibvs::{Controller, ControllerConfig, DepthPolicy, Gain, Goal, InteractionVariant, Intrinsics, Law, Plane};
+use ibvsd::ibvs::{
+    Controller, ControllerConfig, DepthPolicy, Gain, Goal, InteractionVariant, Intrinsics, Law,
+    Plane,
+};
 use ibvsd::kinematics::{Arm, JointLimits};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -50,7 +53,9 @@ fn task_law_converges_from_several_poses() {
                 "goal {goal:?} offset {d:?}: final error {last} px (start {})",
                 r.error_norms[0]
             );
-            let dq: f64 = (0..4).map(|i| (r.q_final[i] - goal[i]).abs()).fold(0.0, f64::max);
+            let dq: f64 = (0..4)
+                .map(|i| (r.q_final[i] - goal[i]).abs())
+                .fold(0.0, f64::max);
             assert!(dq < 1e-2, "joint error {dq}");
         }
     }
@@ -67,9 +72,15 @@ fn paper_law_converges_from_several_poses() {
         if last < 0.5 {
             converged += 1;
         }
-        assert!(last < r.error_norms[0], "offset {d:?}: paper law diverged ({last} px)");
+        assert!(
+            last < r.error_norms[0],
+            "offset {d:?}: paper law diverged ({last} px)"
+        );
     }
-    assert_eq!(converged, 6, "paper law converged from {converged}/6 starts");
+    assert_eq!(
+        converged, 6,
+        "paper law converged from {converged}/6 starts"
+    );
 }
 
 #[test]
@@ -78,10 +89,17 @@ fn paper_experiment_converges_roughly_exponentially() {
     let r = experiment::run(&cfg).expect("runs");
     assert_eq!(r.error_norms.len(), 1501);
     let e0 = r.error_norms[0];
-    assert!((70.0..110.0).contains(&e0), "initial error {e0} px (DESIGN says ≈ 88)");
+    assert!(
+        (70.0..110.0).contains(&e0),
+        "initial error {e0} px (DESIGN says ≈ 88)"
+    );
     let last = *r.error_norms.last().expect("ran");
     assert!(last < 0.1, "final error {last} px");
-    for (t, want) in [(1.0f64, (-1.0f64).exp()), (2.0, (-2.0f64).exp()), (5.0, (-5.0f64).exp())] {
+    for (t, want) in [
+        (1.0f64, (-1.0f64).exp()),
+        (2.0, (-2.0f64).exp()),
+        (5.0, (-5.0f64).exp()),
+    ] {
         let ratio = r.error_at(t, cfg.dt).expect("sample") / e0;
         assert!(
             ratio > want / 2.0 && ratio < want * 2.0,
@@ -94,18 +112,34 @@ fn paper_experiment_converges_roughly_exponentially() {
 }
 
 fn controller(limits: JointLimits<4>, cfg: ControllerConfig) -> Controller {
-    Controller::new(Arm::open_manipulator_x(), Intrinsics::zed_mini_320x180(), limits, cfg).expect("controller")
+    Controller::new(
+        Arm::open_manipulator_x(),
+        Intrinsics::zed_mini_320x180(),
+        limits,
+        cfg,
+    )
+    .expect("controller")
 }
 
 fn goal_at(q: &[f64; 4]) -> Goal {
     let k = Intrinsics::zed_mini_320x180();
-    let (s_star, z_star) = observe(&k, &Arm::open_manipulator_x().camera_pose(q), &Default::default()).expect("visible");
+    let (s_star, z_star) = observe(
+        &k,
+        &Arm::open_manipulator_x().camera_pose(q),
+        &Default::default(),
+    )
+    .expect("visible");
     Goal { s_star, z_star }
 }
 
 fn features(q: &[f64; 4]) -> ([f64; 8], [f64; 4]) {
     let k = Intrinsics::zed_mini_320x180();
-    observe(&k, &Arm::open_manipulator_x().camera_pose(q), &Default::default()).expect("visible")
+    observe(
+        &k,
+        &Arm::open_manipulator_x().camera_pose(q),
+        &Default::default(),
+    )
+    .expect("visible")
 }
 
 #[test]
@@ -133,7 +167,10 @@ fn saturation_scales_the_whole_vector() {
     let smax = sat.qdot.iter().fold(0.0f64, |m, v| m.max(v.abs()));
     assert!((smax - cap).abs() < 1e-12);
     for i in 0..4 {
-        assert!((sat.qdot[i] * 3.0 - free.qdot[i]).abs() < 1e-12, "direction kept");
+        assert!(
+            (sat.qdot[i] * 3.0 - free.qdot[i]).abs() < 1e-12,
+            "direction kept"
+        );
     }
 }
 
@@ -155,9 +192,9 @@ fn depth_policies_agree_at_the_true_geometry() {
     )
     .step(&q, &s, &goal, None, 0.005)
     .expect("plane");
-    for i in 0..4 {
+    for (i, zi) in z.iter().enumerate() {
         assert!((measured.qdot[i] - plane.qdot[i]).abs() < 1e-9);
-        assert!((plane.depths[i] - z[i]).abs() < 1e-12);
+        assert!((plane.depths[i] - zi).abs() < 1e-12);
     }
     // Constant and desired depths still give a descent direction.
     for depth in [DepthPolicy::Constant(0.17), DepthPolicy::Desired] {
@@ -173,7 +210,10 @@ fn depth_policies_agree_at_the_true_geometry() {
         .expect("step");
         let q1: [f64; 4] = std::array::from_fn(|i| q[i] + out.qdot[i] * 0.005);
         let (s1, _) = features(&q1);
-        let e1 = (0..8).map(|i| (goal.s_star[i] - s1[i]).powi(2)).sum::<f64>().sqrt();
+        let e1 = (0..8)
+            .map(|i| (goal.s_star[i] - s1[i]).powi(2))
+            .sum::<f64>()
+            .sqrt();
         assert!(e1 < out.error_norm, "{depth:?}: {} → {e1}", out.error_norm);
     }
     // Measured policy without depths is an error, not a panic.
@@ -225,13 +265,16 @@ fn joint_limits_are_never_crossed_in_a_randomized_run() {
         let (s, z) = features(&q);
         let out = ctl.step(&q, &s, &goal, Some(&z), dt).expect("step");
         held_steps += usize::from(out.held.iter().any(|&h| h));
-        for i in 0..4 {
+        for (i, qi) in q.iter_mut().enumerate() {
             assert!(!out.held[i] || out.qdot[i] == 0.0);
-            q[i] += out.qdot[i] * dt;
+            *qi += out.qdot[i] * dt;
         }
         assert!(lim.contains(&q), "step {step}: q = {q:?} left the limits");
     }
-    assert!(held_steps > 500, "the run must actually press on the limits ({held_steps} held steps)");
+    assert!(
+        held_steps > 500,
+        "the run must actually press on the limits ({held_steps} held steps)"
+    );
 }
 
 #[test]
@@ -254,17 +297,29 @@ fn a_joint_at_its_limit_is_held_while_the_others_converge() {
     let e0 = r.error_norms[0];
     let last = *r.error_norms.last().expect("ran");
     assert!(r.held_steps > 0);
-    assert!(r.q_final[3] <= 1.55 - margin + 1e-12 && r.q_final[3] > 1.55 - margin - 0.01, "q4 = {}", r.q_final[3]);
+    assert!(
+        r.q_final[3] <= 1.55 - margin + 1e-12 && r.q_final[3] > 1.55 - margin - 0.01,
+        "q4 = {}",
+        r.q_final[3]
+    );
     assert!(last < 0.5 * e0, "not frozen: {e0} → {last} px");
     // Converged: the error no longer changes.
     let tail = &r.error_norms[r.error_norms.len() - 100..];
-    assert!((tail[0] - tail[99]).abs() < 1e-3, "still moving: {} → {}", tail[0], tail[99]);
+    assert!(
+        (tail[0] - tail[99]).abs() < 1e-3,
+        "still moving: {} → {}",
+        tail[0],
+        tail[99]
+    );
 
     let mut q0 = base.q0;
     q0[3] = r.q_final[3];
     let again = experiment::run(&ExperimentConfig { q0, ..base }).expect("runs");
     let last2 = *again.error_norms.last().expect("ran");
-    assert!((last - last2).abs() < 0.05 * last.max(0.1), "{last} vs {last2}");
+    assert!(
+        (last - last2).abs() < 0.05 * last.max(0.1),
+        "{last} vs {last2}"
+    );
     for i in 0..3 {
         assert!((r.q_final[i] - again.q_final[i]).abs() < 1e-3);
     }
@@ -282,8 +337,8 @@ fn a_joint_released_from_its_limit_when_the_goal_pulls_it_back() {
     for _ in 0..2000 {
         let (s, z) = features(&q);
         let out = ctl.step(&q, &s, &goal, Some(&z), 0.005).expect("step");
-        for i in 0..4 {
-            q[i] += out.qdot[i] * 0.005;
+        for (qi, vi) in q.iter_mut().zip(out.qdot) {
+            *qi += vi * 0.005;
         }
         last = out.error_norm;
     }

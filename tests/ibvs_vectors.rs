@@ -8,8 +8,8 @@
 use ibvsd::ibvs::interaction::interaction_px4;
 use ibvsd::ibvs::law::{paper_law, task_law};
 use ibvsd::ibvs::{
-    Controller, ControllerConfig, Damping, DepthPolicy, FeatureSpace, Gain, Goal, InteractionVariant, Intrinsics,
-    Law,
+    Controller, ControllerConfig, Damping, DepthPolicy, FeatureSpace, Gain, Goal,
+    InteractionVariant, Intrinsics, Law,
 };
 use ibvsd::kinematics::{Arm, CameraMount, Chain, JointLimits};
 use nalgebra::{SMatrix, SVector};
@@ -19,7 +19,10 @@ const TOL: f64 = 1e-9;
 
 fn load() -> Value {
     let local = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/ibvs_cases.json");
-    let shared = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/vectors/ibvs_cases.json");
+    let shared = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../shared/vectors/ibvs_cases.json"
+    );
     let text = std::fs::read_to_string(local)
         .or_else(|_| std::fs::read_to_string(shared))
         .expect("ibvs_cases.json in tests/data or ../shared/vectors");
@@ -55,11 +58,18 @@ fn close(what: &str, case: usize, got: &[f64], want: &[f64]) {
     }
 }
 
-fn close_mat<const R: usize, const C: usize>(what: &str, case: usize, got: &SMatrix<f64, R, C>, want: &Value) {
+fn close_mat<const R: usize, const C: usize>(
+    what: &str,
+    case: usize,
+    got: &SMatrix<f64, R, C>,
+    want: &Value,
+) {
     let w = matf(want);
     assert_eq!(w.len(), R, "case {case} {what}: rows");
     let flat_w: Vec<f64> = w.into_iter().flatten().collect();
-    let flat_g: Vec<f64> = (0..R).flat_map(|r| (0..C).map(move |c| got[(r, c)])).collect();
+    let flat_g: Vec<f64> = (0..R)
+        .flat_map(|r| (0..C).map(move |c| got[(r, c)]))
+        .collect();
     close(what, case, &flat_g, &flat_w);
 }
 
@@ -116,19 +126,43 @@ fn all_cases_reproduce_fk_jacobians_and_interaction_matrix() {
     for (n, c) in cases.iter().enumerate() {
         let cs = case(c);
         let pose = cs.arm.forward(&cs.q);
-        close_mat("tool_pose_base", n, &pose_rows(&pose.tool), &c["tool_pose_base"]);
-        close_mat("camera_pose_base", n, &pose_rows(&pose.camera), &c["camera_pose_base"]);
+        close_mat(
+            "tool_pose_base",
+            n,
+            &pose_rows(&pose.tool),
+            &c["tool_pose_base"],
+        );
+        close_mat(
+            "camera_pose_base",
+            n,
+            &pose_rows(&pose.camera),
+            &c["camera_pose_base"],
+        );
         close_mat("J_base", n, &cs.arm.jacobian_base(&cs.q), &c["J_base"]);
-        close_mat("J_camera", n, &cs.arm.jacobian_camera(&cs.q), &c["J_camera"]);
-        close_mat("L_px_current", n, &interaction_px4(&cs.k, &cs.s, &cs.z), &c["L_px_current"]);
+        close_mat(
+            "J_camera",
+            n,
+            &cs.arm.jacobian_camera(&cs.q),
+            &c["J_camera"],
+        );
+        close_mat(
+            "L_px_current",
+            n,
+            &interaction_px4(&cs.k, &cs.s, &cs.z),
+            &c["L_px_current"],
+        );
         // The features are the projections of the target corners (in the
         // file's order), with the file's depths.
         for (i, p) in matf(&c["target_corners_base"]).iter().enumerate() {
-            let (px, z) = cs
-                .k
-                .project(&pose.camera, &nalgebra::Vector3::new(p[0], p[1], p[2]))
-                .expect("visible");
-            close("projection", n, &[px[0], px[1], z], &[cs.s[2 * i], cs.s[2 * i + 1], cs.z[i]]);
+            let (px, z) =
+                cs.k.project(&pose.camera, &nalgebra::Vector3::new(p[0], p[1], p[2]))
+                    .expect("visible");
+            close(
+                "projection",
+                n,
+                &[px[0], px[1], z],
+                &[cs.s[2 * i], cs.s[2 * i + 1], cs.z[i]],
+            );
         }
     }
 }
@@ -141,7 +175,12 @@ fn scaled_intrinsics_match_the_file() {
     for c in data["cases"].as_array().expect("cases") {
         let k = case(c).k;
         let want = if k.width == 320 { small } else { full };
-        close("intrinsics", 0, &[k.fx, k.fy, k.u0, k.v0], &[want.fx, want.fy, want.u0, want.v0]);
+        close(
+            "intrinsics",
+            0,
+            &[k.fx, k.fy, k.u0, k.v0],
+            &[want.fx, want.fy, want.u0, want.v0],
+        );
     }
     assert_eq!(full.scaled_to(320, 180).expect("scale"), small);
 }
@@ -187,9 +226,22 @@ fn all_cases_reproduce_both_laws_for_all_variants() {
                 Law::Paper => paper_law(&l, &jc, &e, cs.lambda, &[false; 4], &d),
             }
             .expect("law");
-            assert!(!sol.info.damped, "case {n} {key}: reference cases are well-conditioned");
-            close(&format!("{key} qdot"), n, sol.qdot.as_slice(), &vecf(&want["qdot"]));
-            close(&format!("{key} twist"), n, sol.twist.as_slice(), &vecf(&want["camera_twist"]));
+            assert!(
+                !sol.info.damped,
+                "case {n} {key}: reference cases are well-conditioned"
+            );
+            close(
+                &format!("{key} qdot"),
+                n,
+                sol.qdot.as_slice(),
+                &vecf(&want["qdot"]),
+            );
+            close(
+                &format!("{key} twist"),
+                n,
+                sol.twist.as_slice(),
+                &vecf(&want["camera_twist"]),
+            );
 
             // The same through the controller entry point.
             let mut ctl = Controller::new(
@@ -209,12 +261,22 @@ fn all_cases_reproduce_both_laws_for_all_variants() {
                 s_star: cs.s_star,
                 z_star: cs.z_star,
             };
-            let out = ctl.step(&cs.q, &cs.s, &goal, Some(&cs.z), 0.005).expect("step");
-            close(&format!("{key} step qdot"), n, &out.qdot, &vecf(&want["qdot"]));
+            let out = ctl
+                .step(&cs.q, &cs.s, &goal, Some(&cs.z), 0.005)
+                .expect("step");
+            close(
+                &format!("{key} step qdot"),
+                n,
+                &out.qdot,
+                &vecf(&want["qdot"]),
+            );
             assert!(!out.saturated && out.held == [false; 4]);
             checked += 1;
         }
-        if let Some(visp) = c.get("normalized_task_law_as_visp").and_then(Value::as_object) {
+        if let Some(visp) = c
+            .get("normalized_task_law_as_visp")
+            .and_then(Value::as_object)
+        {
             for (key, want) in visp {
                 let (_, var) = key.split_once('/').expect("law/variant");
                 let mut ctl = Controller::new(
@@ -235,7 +297,9 @@ fn all_cases_reproduce_both_laws_for_all_variants() {
                     s_star: cs.s_star,
                     z_star: cs.z_star,
                 };
-                let out = ctl.step(&cs.q, &cs.s, &goal, Some(&cs.z), 0.005).expect("step");
+                let out = ctl
+                    .step(&cs.q, &cs.s, &goal, Some(&cs.z), 0.005)
+                    .expect("step");
                 close(&format!("visp {key}"), n, &out.qdot, &vecf(want));
                 checked += 1;
             }

@@ -11,7 +11,10 @@ fn random_q(rng: &mut ChaCha8Rng, lim: &JointLimits<4>) -> [f64; 4] {
 
 #[test]
 fn tool_tip_at_zero_joints_is_the_documented_point() {
-    let p = Chain::open_manipulator_x().forward(&[0.0; 4]).translation.vector;
+    let p = Chain::open_manipulator_x()
+        .forward(&[0.0; 4])
+        .translation
+        .vector;
     let want = Vector3::new(0.274, 0.0, 0.2048);
     assert!((p - want).norm() < 5e-4, "tool tip {p:?}");
 }
@@ -40,7 +43,10 @@ fn fd_twist(plus: &Pose, minus: &Pose, h: f64) -> ([f64; 3], [f64; 3]) {
 fn assert_cols_close(what: &str, got: &SMatrix<f64, 6, 4>, fd: &SMatrix<f64, 6, 4>, q: &[f64; 4]) {
     let scale = fd.abs().max().max(1e-3);
     let err = (got - fd).abs().max();
-    assert!(err < 1e-6 * scale, "{what} at {q:?}: max error {err:e} (scale {scale})");
+    assert!(
+        err < 1e-6 * scale,
+        "{what} at {q:?}: max error {err:e} (scale {scale})"
+    );
 }
 
 #[test]

@@ -29,7 +29,14 @@ pub struct Intrinsics {
 
 impl Intrinsics {
     /// Checked constructor: focal lengths positive, everything finite, size non-zero.
-    pub fn new(fx: f64, fy: f64, u0: f64, v0: f64, width: u32, height: u32) -> Result<Self, IbvsError> {
+    pub fn new(
+        fx: f64,
+        fy: f64,
+        u0: f64,
+        v0: f64,
+        width: u32,
+        height: u32,
+    ) -> Result<Self, IbvsError> {
         for (name, value) in [("fx", fx), ("fy", fy), ("u0", u0), ("v0", v0)] {
             if !value.is_finite() || ((name == "fx" || name == "fy") && value <= 0.0) {
                 return Err(IbvsError::BadIntrinsics { name, value });
@@ -65,7 +72,9 @@ impl Intrinsics {
 
     /// The ZED mini intrinsics at the network's 320×180.
     pub fn zed_mini_320x180() -> Self {
-        Self::zed_mini_1280x720().scaled_to(320, 180).unwrap_or_else(|_| unreachable!())
+        Self::zed_mini_1280x720()
+            .scaled_to(320, 180)
+            .unwrap_or_else(|_| unreachable!())
     }
 
     /// The same camera at another resolution: every parameter is scaled by

@@ -9,7 +9,7 @@ use nalgebra::{SMatrix, SVector};
 use super::interaction::{interaction_normalized4, interaction_px4};
 use super::law::{LawSolution, paper_joints, paper_twist, task_law};
 use super::pinv::Damping;
-use super::{Intrinsics, IbvsError, Plane, check_depth};
+use super::{IbvsError, Intrinsics, Plane, check_depth};
 use crate::kinematics::{Arm, JointLimits, OMX_JOINTS};
 
 /// Which control law.

@@ -12,7 +12,10 @@ use crate::keypoints::{N_CORNERS, Pixel};
 /// relabelled corners (`out[i] = detected[(i + shift) % 4]`) and the shift,
 /// chosen to minimise the total Euclidean distance to `previous`
 /// (ties: the smallest shift, so no change wins).
-pub fn match_cyclic(previous: &[Pixel; N_CORNERS], detected: &[Pixel; N_CORNERS]) -> ([Pixel; N_CORNERS], usize) {
+pub fn match_cyclic(
+    previous: &[Pixel; N_CORNERS],
+    detected: &[Pixel; N_CORNERS],
+) -> ([Pixel; N_CORNERS], usize) {
     let mut best = (f64::INFINITY, 0usize);
     for shift in 0..N_CORNERS {
         let cost: f64 = (0..N_CORNERS)

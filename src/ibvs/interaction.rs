@@ -13,7 +13,7 @@
 
 use nalgebra::{DMatrix, SMatrix};
 
-use super::{Intrinsics, IbvsError};
+use super::{IbvsError, Intrinsics};
 use crate::keypoints::Pixel;
 
 /// 2×6 interaction matrix of one point in normalized coordinates.
@@ -70,7 +70,11 @@ pub fn interaction_normalized4(x: &[f64; 8], z: &[f64; 4]) -> SMatrix<f64, 8, 6>
 }
 
 /// (2N)×6 pixel interaction matrix of N points (allocates; for any N).
-pub fn interaction_px(k: &Intrinsics, points: &[Pixel], depths: &[f64]) -> Result<DMatrix<f64>, IbvsError> {
+pub fn interaction_px(
+    k: &Intrinsics,
+    points: &[Pixel],
+    depths: &[f64],
+) -> Result<DMatrix<f64>, IbvsError> {
     if points.len() != depths.len() || points.is_empty() {
         return Err(IbvsError::Length {
             what: "points vs depths",

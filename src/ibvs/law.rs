@@ -13,8 +13,8 @@
 
 use nalgebra::{DMatrix, DVector, SMatrix, SVector};
 
-use super::pinv::{Damping, PinvInfo, damped_solve};
 use super::IbvsError;
+use super::pinv::{Damping, PinvInfo, damped_solve};
 
 /// Joint velocities (and camera twist) produced by a law.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -14,7 +14,8 @@ pub mod pinv;
 
 pub use camera::{Intrinsics, Plane};
 pub use controller::{
-    Controller, ControllerConfig, DepthPolicy, FeatureSpace, Gain, Goal, InteractionVariant, Law, StepOutput,
+    Controller, ControllerConfig, DepthPolicy, FeatureSpace, Gain, Goal, InteractionVariant, Law,
+    StepOutput,
 };
 pub use corners::match_cyclic;
 pub use pinv::{Damping, PinvInfo, damped_solve};
