@@ -72,9 +72,15 @@ impl Intrinsics {
 
     /// The ZED mini intrinsics at the network's 320×180.
     pub fn zed_mini_320x180() -> Self {
-        Self::zed_mini_1280x720()
-            .scaled_to(320, 180)
-            .unwrap_or_else(|_| unreachable!())
+        let f = Self::zed_mini_1280x720();
+        Self {
+            fx: f.fx / 4.0,
+            fy: f.fy / 4.0,
+            u0: f.u0 / 4.0,
+            v0: f.v0 / 4.0,
+            width: 320,
+            height: 180,
+        }
     }
 
     /// The same camera at another resolution: every parameter is scaled by
