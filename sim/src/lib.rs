@@ -13,6 +13,7 @@
 
 pub mod time;
 
-pub use time::{ManualTime, TimeSource};
+pub use time::{ManualTime, SystemMonotonic, TimeSource};
+pub mod fault;
 pub mod render;
 pub mod servos;

@@ -43,6 +43,34 @@ impl TimeSource for ManualTime {
     }
 }
 
+/// Real monotonic time since construction, for the standalone simulator
+/// binary (in the daemon, its own clocks play this role).
+#[derive(Debug, Clone, Copy)]
+pub struct SystemMonotonic {
+    start: std::time::Instant,
+}
+
+impl SystemMonotonic {
+    /// A source whose epoch is now.
+    pub fn new() -> Self {
+        Self {
+            start: std::time::Instant::now(),
+        }
+    }
+}
+
+impl Default for SystemMonotonic {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl TimeSource for SystemMonotonic {
+    fn now(&self) -> Duration {
+        self.start.elapsed()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
