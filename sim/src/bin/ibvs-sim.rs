@@ -1,2 +1,125 @@
 //! `ibvs-sim`: the simulator as its own process (mock servo chain on a pty).
-fn main() {}
+//!
+//! `ibvs-sim servos [--ids 11,12,13,14,15] [--baud 1000000] [--link PATH]
+//! [--watchdog-realtime] [--pace] [--faults PLAN]` prints the pty slave path
+//! on stdout (one line), optionally links PATH to it, and serves until
+//! SIGINT/SIGTERM.
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::mpsc;
+
+use anyhow::Context;
+use clap::{Parser, Subcommand};
+use ibvs_sim::SystemMonotonic;
+use ibvs_sim::fault::FaultPlan;
+use ibvs_sim::servos::{ChainConfig, MockChain};
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "ibvs-sim",
+    about = "Simulator parts of ibvsd as standalone processes"
+)]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Debug, Subcommand)]
+enum Cmd {
+    /// Serve a mock XM430 chain (Protocol 2.0) on a pseudo-terminal.
+    Servos {
+        /// Servo ids, comma separated (joints in order, then the gripper).
+        #[arg(long, value_delimiter = ',', default_value = "11,12,13,14,15")]
+        ids: Vec<u8>,
+        /// Gripper id (must be among --ids); `none` for no gripper.
+        #[arg(long, default_value = "15")]
+        gripper: String,
+        /// Baud rate the servos are configured for.
+        #[arg(long, default_value_t = 1_000_000)]
+        baud: u32,
+        /// Make PATH a symlink to the pty slave (removed on exit).
+        #[arg(long)]
+        link: Option<PathBuf>,
+        /// Real-time bus timing: honour Return Delay Time with real sleeps
+        /// (the watchdog and motion always run on the monotonic clock here).
+        #[arg(long, alias = "realtime-delays")]
+        watchdog_realtime: bool,
+        /// Pace replies at the wire time of the baud rate (10 bits/byte).
+        #[arg(long)]
+        pace: bool,
+        /// Return Delay Time the servos start with (2 µs units).
+        #[arg(long, default_value_t = 0)]
+        return_delay: u8,
+        /// Initial joint angles in rad, comma separated.
+        #[arg(long, value_delimiter = ',', allow_negative_numbers = true)]
+        angles: Vec<f64>,
+        /// Fault plan (TOML if the name ends in .toml, else JSON).
+        #[arg(long)]
+        faults: Option<PathBuf>,
+    },
+}
+
+fn main() -> anyhow::Result<()> {
+    let cli = Cli::parse();
+    match cli.cmd {
+        Cmd::Servos {
+            ids,
+            gripper,
+            baud,
+            link,
+            watchdog_realtime,
+            pace,
+            return_delay,
+            angles,
+            faults,
+        } => {
+            let gripper_id = match gripper.as_str() {
+                "none" => None,
+                g => Some(
+                    g.parse::<u8>()
+                        .with_context(|| format!("--gripper {g:?} is not an id or `none`"))?,
+                ),
+            };
+            let gripper_id = gripper_id.filter(|g| ids.contains(g));
+            let n_joints = ids.iter().filter(|i| Some(**i) != gripper_id).count();
+            let mut initial_angles = angles;
+            initial_angles.resize(n_joints, 0.0);
+            let cfg = ChainConfig {
+                ids,
+                gripper_id,
+                baud,
+                pace_wire: pace,
+                realtime_delays: watchdog_realtime,
+                initial_angles,
+                return_delay,
+                link,
+                ..ChainConfig::default()
+            };
+            let plan = faults
+                .as_deref()
+                .map(FaultPlan::load)
+                .transpose()
+                .context("loading --faults")?;
+            let (tx, rx) = mpsc::channel();
+            ctrlc::set_handler(move || {
+                let _ = tx.send(());
+            })
+            .context("installing the SIGINT/SIGTERM handler")?;
+            let chain = MockChain::spawn(cfg, Arc::new(SystemMonotonic::new()))
+                .context("starting the mock servo chain")?;
+            if let Some(plan) = &plan {
+                chain.faults().load_plan(plan);
+            }
+            {
+                let mut out = std::io::stdout().lock();
+                writeln!(out, "{}", chain.tty_path().display())?;
+                out.flush()?;
+            }
+            let _ = rx.recv();
+            chain.shutdown();
+            Ok(())
+        }
+    }
+}
