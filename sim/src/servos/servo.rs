@@ -341,6 +341,23 @@ impl Servo {
             applied: true,
             source: GoalSource::Watchdog,
         });
+        self.settle_instant();
+    }
+
+    /// With Profile Acceleration 0 the velocity follows a new goal at once
+    /// (not only at the next integration step), so a read at the same
+    /// instant already sees it.
+    fn settle_instant(&mut self) {
+        if self.torque_on()
+            && self.mem[addr::OPERATING_MODE as usize] == 1
+            && self.accel().is_infinite()
+        {
+            let goal = self.val(addr::GOAL_VELOCITY) as f64;
+            let pushing = self.init.stops.is_some_and(|(lo, hi)| {
+                (self.pos >= hi && goal > 0.0) || (self.pos <= lo && goal < 0.0)
+            });
+            self.vel = if pushing { 0.0 } else { goal };
+        }
     }
 
     /// Latch hardware error bits; torque off if the Shutdown item says so.
@@ -655,6 +672,7 @@ impl Servo {
                 put(&mut self.mem, addr::GOAL_POSITION, 4, p);
             }
         }
+        self.settle_instant();
         self.sync_present(now);
     }
 
