@@ -103,7 +103,7 @@ impl ChainConfig {
         }
         baud_index(self.baud)?;
         for (j, (lo, hi)) in self.joint_limits.iter().enumerate() {
-            if !(lo < hi) {
+            if lo.partial_cmp(hi) != Some(std::cmp::Ordering::Less) {
                 return Err(SimError::Config(format!(
                     "joint {} limits [{lo}, {hi}] are empty",
                     j + 1
@@ -482,7 +482,7 @@ impl ChainState {
                 }
                 let (a, len) = (u16_at(0), u16_at(2) as usize);
                 let body = &params[4..];
-                if len == 0 || body.len() % (len + 1) != 0 {
+                if len == 0 || !body.len().is_multiple_of(len + 1) {
                     return;
                 }
                 for chunk in body.chunks(len + 1) {
@@ -494,7 +494,7 @@ impl ChainState {
                 }
             }
             inst::BULK_READ => {
-                if params.is_empty() || params.len() % 5 != 0 {
+                if params.is_empty() || !params.len().is_multiple_of(5) {
                     return;
                 }
                 for c in params.chunks(5) {
