@@ -479,3 +479,92 @@ fn faults_are_observable_on_the_wire() {
     let moved = s.position_ticks - 2048.0;
     assert!((moved - ticks_per_s(100.0) * 0.25).abs() < 1e-6, "{moved}");
 }
+
+#[test]
+fn position_mode_homes_and_respects_position_limits() {
+    let cfg = ChainConfig {
+        initial_angles: vec![0.3, 0.0, 0.0, 0.0],
+        ..ChainConfig::default()
+    };
+    let (t, chain, mut c) = stepped(cfg);
+    assert_eq!(
+        c.read_u8(11, 11),
+        (0, 3),
+        "factory operating mode is position"
+    );
+    assert_eq!(c.write(11, 112, &60u32.to_le_bytes()), 0);
+    assert_eq!(c.write(11, 108, &20u32.to_le_bytes()), 0);
+    assert_eq!(c.write(11, 64, &[1]), 0);
+    // Torque on: goal follows present, nothing moves.
+    let start = c.read_i32(11, 132);
+    assert_eq!(c.read_i32(11, 116), start);
+    assert_eq!(c.write(11, 116, &4096i32.to_le_bytes()), se::DATA_LIMIT);
+    assert_eq!(c.write(11, 116, &2048i32.to_le_bytes()), 0);
+    t.advance(Duration::from_millis(300));
+    let mid = c.read_i32(11, 132);
+    assert!(mid < start && mid > 2048, "moving toward the goal: {mid}");
+    let v = c.read_i32(11, 128);
+    assert!(
+        (-60..0).contains(&v),
+        "cruise at most Profile Velocity: {v}"
+    );
+    for _ in 0..10 {
+        t.advance(Duration::from_millis(500));
+    }
+    let s = chain.servo_snapshot(11).unwrap();
+    assert_eq!(s.present_position, 2048, "{s:?}");
+    assert_eq!(s.present_velocity, 0);
+}
+
+#[test]
+fn factory_reset_and_id_change() {
+    let (_t, _chain, mut c) = stepped(ChainConfig::default());
+    // Broadcast Reset All is refused by the e-Manual rule: nothing changes.
+    c.send(&encode_instruction(
+        BROADCAST_ID,
+        inst::FACTORY_RESET,
+        &[0xFF],
+    ));
+    assert!(c.silent());
+    c.txrx(11, inst::PING, &[]);
+    // Reset all but ID: Return Delay back to the factory 250.
+    assert_eq!(c.read_u8(12, 9), (0, 0));
+    let st = c.txrx(12, inst::FACTORY_RESET, &[0x01]);
+    assert_eq!(st.status_error(), Some(0));
+    assert_eq!(c.read_u8(12, 9), (0, 250));
+    // Reset All: the servo answers at id 1 afterwards.
+    c.txrx(13, inst::FACTORY_RESET, &[0xFF]);
+    c.send(&encode_instruction(13, inst::PING, &[]));
+    assert!(c.silent());
+    c.txrx(1, inst::PING, &[]);
+    // Writing the ID moves it back.
+    assert_eq!(c.write(1, 7, &[13]), 0);
+    c.txrx(13, inst::PING, &[]);
+}
+
+#[test]
+fn return_delay_and_wire_pacing_take_at_least_their_time() {
+    // Only lower bounds: sleeping can overrun on a loaded machine, never
+    // undershoot.
+    let cfg = ChainConfig {
+        realtime_delays: true,
+        return_delay: 250, // 500 µs each
+        ..ChainConfig::default()
+    };
+    let (_t, _chain, mut c) = stepped(cfg);
+    let t0 = Instant::now();
+    c.send(&encode_instruction(BROADCAST_ID, inst::PING, &[]));
+    assert_eq!(c.packets(5).len(), 5);
+    assert!(t0.elapsed() >= Duration::from_micros(5 * 500));
+
+    let cfg = ChainConfig {
+        pace_wire: true,
+        baud: 9600,
+        ..ChainConfig::default()
+    };
+    let (_t, _chain, mut c) = stepped(cfg);
+    let t0 = Instant::now();
+    c.txrx(11, inst::PING, &[]);
+    // 14 bytes × 10 bits at 9600 baud.
+    assert!(t0.elapsed() >= Duration::from_secs_f64(140.0 / 9600.0));
+}

@@ -52,6 +52,9 @@ pub struct ChainConfig {
     pub joint_limits: Vec<(f64, f64)>,
     /// Optional symlink to the slave tty, removed on shutdown.
     pub link: Option<PathBuf>,
+    /// Most goal records kept (oldest dropped first) so long runs stay
+    /// bounded: 200 Hz × 4 joints fills the default in about 20 minutes.
+    pub goal_log_capacity: usize,
 }
 
 impl Default for ChainConfig {
@@ -67,6 +70,7 @@ impl Default for ChainConfig {
             return_delay: 0,
             joint_limits: OMX_JOINT_LIMITS.to_vec(),
             link: None,
+            goal_log_capacity: 1_000_000,
         }
     }
 }
@@ -139,6 +143,7 @@ pub(crate) struct ChainState {
     servos: Vec<Servo>,
     joint_ids: Vec<u8>,
     goal_log: Vec<GoalRecord>,
+    goal_log_capacity: usize,
     wire: WireFaults,
     scheduled: VecDeque<(Duration, Fault)>,
     /// Latest time the whole chain was advanced to.
@@ -192,6 +197,7 @@ impl Shared {
                 servos,
                 joint_ids,
                 goal_log: Vec::new(),
+                goal_log_capacity: cfg.goal_log_capacity.max(1),
                 wire: WireFaults::default(),
                 scheduled: VecDeque::new(),
                 t: now,
@@ -232,11 +238,23 @@ impl Shared {
 
     fn process(&self, ev: ParseEvent) -> Vec<OutReply> {
         let (mut st, now) = self.at_now();
-        st.handle(ev, now)
+        let out = st.handle(ev, now);
+        st.trim_log();
+        out
     }
 }
 
 impl ChainState {
+    /// Drop the oldest goal records beyond the capacity (in batches, so the
+    /// cost is amortised).
+    fn trim_log(&mut self) {
+        let cap = self.goal_log_capacity;
+        if self.goal_log.len() > cap + cap / 4 {
+            let excess = self.goal_log.len() - cap;
+            self.goal_log.drain(..excess);
+        }
+    }
+
     fn catch_up(&mut self, now: Duration) {
         while let Some((at, _)) = self.scheduled.front() {
             if *at > now {
@@ -310,18 +328,37 @@ impl ChainState {
     }
 
     fn status(&mut self, i: usize, error: u8, data: &[u8], is_read: bool) -> Option<OutReply> {
+        let id = self.servos[i].id();
+        self.status_as(i, id, error, data, is_read)
+    }
+
+    /// A status from servo `i` under `id` (the id the instruction reached
+    /// it by: an ID write or factory reset answers from the old id, as the
+    /// status goes out before the change takes effect).
+    fn status_as(
+        &mut self,
+        i: usize,
+        id: u8,
+        error: u8,
+        data: &[u8],
+        is_read: bool,
+    ) -> Option<OutReply> {
         let s = &self.servos[i];
         // Status Return Level: 0 ping only, 1 ping + read, 2 all.
         let level = s.status_return_level();
         if level == 0 || (level == 1 && !is_read) {
             return None;
         }
-        Some(self.reply(i, error, data))
+        Some(self.reply_as(i, id, error, data))
     }
 
     fn reply(&mut self, i: usize, error: u8, data: &[u8]) -> OutReply {
+        let id = self.servos[i].id();
+        self.reply_as(i, id, error, data)
+    }
+
+    fn reply_as(&mut self, i: usize, id: u8, error: u8, data: &[u8]) -> OutReply {
         let s = &self.servos[i];
-        let id = s.id();
         let err = error | s.alert();
         let return_delay = Duration::from_micros(2 * s.return_delay() as u64);
         let fate = self.wire.reply_fate(id);
@@ -387,6 +424,7 @@ impl ChainState {
     ) -> Option<OutReply> {
         let log = &mut self.goal_log;
         let s = &mut self.servos[i];
+        let id_before = s.id();
         let u16_at = |k: usize| u16::from_le_bytes([params[k], params[k + 1]]);
         let (result, data, is_read): (Result<(), u8>, Vec<u8>, bool) = match ins {
             inst::PING => {
@@ -455,7 +493,7 @@ impl ChainState {
             return None;
         }
         let error = result.err().unwrap_or(0);
-        self.status(i, error, &data, is_read)
+        self.status_as(i, id_before, error, &data, is_read)
     }
 
     fn multi(&mut self, ins: u8, params: &[u8], now: Duration, out: &mut Vec<OutReply>) {
@@ -772,6 +810,24 @@ mod tests {
             }
         }
         out
+    }
+
+    #[test]
+    fn goal_log_is_bounded() {
+        let t = Arc::new(ManualTime::new());
+        let cfg = ChainConfig {
+            goal_log_capacity: 8,
+            ..ChainConfig::default()
+        };
+        let s = Shared::new(&cfg, t).unwrap();
+        for v in 0..40i32 {
+            let mut p = vec![104, 0];
+            p.extend_from_slice(&v.to_le_bytes());
+            run(&s, &encode_instruction(11, inst::WRITE, &p));
+        }
+        let st = s.lock();
+        assert!(st.goal_log.len() <= 10);
+        assert_eq!(st.goal_log.last().unwrap().value, 39);
     }
 
     #[test]
