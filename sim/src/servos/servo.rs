@@ -436,25 +436,42 @@ impl Servo {
             let p_at = |t: f64| k * (v0 * t + 0.5 * acc * t * t);
             let end = p_at(dur);
             if let Some((lo, hi)) = self.init.stops {
-                let target = if self.pos + end > hi {
-                    Some(hi)
-                } else if self.pos + end < lo {
-                    Some(lo)
-                } else {
-                    None
-                };
-                // Position is monotone within a phase unless the ramp
-                // reverses the velocity; check the crossing of the end value.
-                if let Some(limit) = target
-                    && let Some(th) = first_crossing(self.pos, v0 * k, acc * k, limit, dur)
+                // Extremes within the phase: the end, or the turning point
+                // when the ramp reverses the velocity.
+                let mut max_rel = end.max(0.0);
+                let mut min_rel = end.min(0.0);
+                if acc != 0.0 {
+                    let t_ext = -v0 / acc;
+                    if t_ext > 0.0 && t_ext < dur {
+                        max_rel = max_rel.max(p_at(t_ext));
+                        min_rel = min_rel.min(p_at(t_ext));
+                    }
+                }
+                let mut hit: Option<(f64, f64)> = None;
+                for (beyond, limit) in
+                    [(self.pos + max_rel > hi, hi), (self.pos + min_rel < lo, lo)]
                 {
+                    if !beyond {
+                        continue;
+                    }
+                    if let Some(th) = first_crossing(self.pos, v0 * k, acc * k, limit, dur)
+                        && hit.is_none_or(|(t, _)| th < t)
+                    {
+                        hit = Some((th, limit));
+                    }
+                }
+                if let Some((th, limit)) = hit {
                     self.pos = limit;
                     self.vel = 0.0;
-                    let hit = self.t.as_secs_f64() + offset + th;
-                    return Duration::from_secs_f64(hit).clamp(self.t, until);
+                    let at = self.t.as_secs_f64() + offset + th;
+                    return Duration::from_secs_f64(at).clamp(self.t, until);
                 }
             }
             self.pos += end;
+            if let Some((lo, hi)) = self.init.stops {
+                // Rounding must never carry the joint through a stop.
+                self.pos = self.pos.clamp(lo, hi);
+            }
             self.vel = v0 + acc * dur;
             if acc != 0.0 && (ramp_completes || (self.vel - goal) * dv.signum() > 0.0) {
                 self.vel = goal;
@@ -738,6 +755,84 @@ fn first_crossing(p0: f64, v: f64, a: f64, limit: f64, dur: f64) -> Option<f64> 
     };
     roots
         .into_iter()
-        .filter(|t| *t >= 0.0 && *t <= dur + 1e-12)
+        .filter(|t| *t > 1e-12 && *t <= dur + 1e-12)
         .fold(None, |m: Option<f64>, t| Some(m.map_or(t, |m| m.min(t))))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn servo(angle: f64) -> Servo {
+        Servo::new(
+            ServoInit {
+                id: 12,
+                baud_index: 3,
+                return_delay: 0,
+                angle,
+                stops: Some((rad_to_ticks(-1.5), rad_to_ticks(1.5))),
+            },
+            Duration::ZERO,
+        )
+    }
+
+    fn w(s: &mut Servo, a: u16, v: i32, size: usize, now: Duration) -> Result<(), u8> {
+        let mut log = Vec::new();
+        s.write(a, &v.to_le_bytes()[..size], now, &mut log)
+    }
+
+    #[test]
+    fn reversing_ramp_still_hits_the_stop() {
+        // Moving up at +60 just below the upper stop when the goal flips to
+        // −60 with a ramp: the turning point lies beyond the stop although
+        // the ramp ends below it. One advance over the whole ramp must still
+        // find the hit.
+        let mut s = servo(1.45);
+        let z = Duration::ZERO;
+        w(&mut s, addr::OPERATING_MODE, 1, 1, z).unwrap();
+        w(&mut s, addr::TORQUE_ENABLE, 1, 1, z).unwrap();
+        w(&mut s, addr::GOAL_VELOCITY, 60, 4, z).unwrap();
+        w(&mut s, addr::PROFILE_ACCELERATION, 30, 4, z).unwrap();
+        w(&mut s, addr::GOAL_VELOCITY, -60, 4, z).unwrap();
+        let k = TICKS_PER_S_PER_VEL_UNIT;
+        let a = 30.0 * VEL_UNITS_PER_S_PER_ACCEL_UNIT;
+        let gap = rad_to_ticks(1.5) - rad_to_ticks(1.45);
+        // gap = k (60 t − a t²/2): first root.
+        let t_hit = (60.0 - (3600.0 - 2.0 * a * gap / k).sqrt()) / a;
+        let end = 0.3;
+        let rest = end - t_hit;
+        let t_ramp = 60.0 / a;
+        assert!(rest > t_ramp);
+        let expected = rad_to_ticks(1.5) - k * (60.0 * t_ramp / 2.0 + 60.0 * (rest - t_ramp));
+        let mut log = Vec::new();
+        s.advance(Duration::from_secs_f64(end), &mut log);
+        assert!((s.pos - expected).abs() < 1e-3, "{} vs {expected}", s.pos);
+        assert_eq!(s.vel, -60.0);
+    }
+
+    #[test]
+    fn lower_stop_and_overload_timing() {
+        let mut s = servo(-1.4);
+        let z = Duration::ZERO;
+        w(&mut s, addr::OPERATING_MODE, 1, 1, z).unwrap();
+        w(&mut s, addr::TORQUE_ENABLE, 1, 1, z).unwrap();
+        w(&mut s, addr::GOAL_VELOCITY, -200, 4, z).unwrap();
+        let hit = (rad_to_ticks(-1.4) - rad_to_ticks(-1.5)) / (200.0 * TICKS_PER_S_PER_VEL_UNIT);
+        let mut log = Vec::new();
+        s.advance(Duration::from_secs_f64(hit + 0.999), &mut log);
+        assert_eq!(s.pos, rad_to_ticks(-1.5));
+        assert_eq!(s.hardware_error(), 0);
+        s.advance(Duration::from_secs_f64(hit + 1.001), &mut log);
+        assert_eq!(s.hardware_error(), hw_error::OVERLOAD);
+        assert!(!s.torque_on());
+    }
+
+    #[test]
+    fn units() {
+        // 0.229 rev/min per unit ≈ 0.02398 rad/s (DESIGN.md).
+        let rad_s = TICKS_PER_S_PER_VEL_UNIT / TICKS_PER_RAD;
+        assert!((rad_s - 0.023981).abs() < 1e-5, "{rad_s}");
+        assert_eq!(rad_to_ticks(0.0), 2048.0);
+        assert!((rad_to_ticks(std::f64::consts::PI) - 4096.0).abs() < 1e-9);
+    }
 }
