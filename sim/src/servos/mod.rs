@@ -11,6 +11,20 @@
 //! Modules: [`protocol`] (framing, CRC, stuffing, parser), [`table`] (control
 //! table), `servo` (one servo's memory and motion model), `chain` (dispatch,
 //! faults, pty serving). Fault injection is in [`crate::fault`].
+//!
+//! Deliberate simplifications (what the daemon's tests can rely on, and not):
+//! - Sync/bulk read: each listed, plugged-in servo answers in list order even
+//!   if an earlier one stays silent (dropped/unplugged), so a client sees
+//!   exactly the missing id missing.
+//! - Position modes (3, 4, 5) use a 1 ms-step trapezoid: good for homing,
+//!   not exact like velocity mode. Current (0) and PWM (16) modes hold still.
+//! - Not modelled: Homing Offset and Drive Mode (direction, time-based
+//!   profile) in the present position, gravity/current, indirect addresses
+//!   (read as 0), the Backup/Clear instructions (Instruction Error).
+//! - An ID write or factory reset answers from the id the packet was sent to.
+//! - The pty slave is held open by the mock so clients can come and go; a
+//!   client that leaves unread replies behind leaves them for the next one
+//!   (real clients flush input on open).
 
 mod chain;
 pub mod protocol;
