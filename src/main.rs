@@ -30,6 +30,9 @@ struct Cli {
 enum Command {
     /// Parse and validate a config file; print it with every default filled in.
     CheckConfig(CheckConfigArgs),
+    /// Run the paper's IBVS experiment on the kinematic simulator (true
+    /// depths, exact features) and print the error decay.
+    Experiment(ExperimentArgs),
 }
 
 /// Why a subcommand failed, and with which exit code.
@@ -59,6 +62,7 @@ impl Command {
     fn run(self) -> Outcome {
         match self {
             Command::CheckConfig(args) => args.run(),
+            Command::Experiment(args) => args.run(),
         }
     }
 }
@@ -79,6 +83,60 @@ impl CheckConfigArgs {
             println!("# Unset optional keys: {}", unset.join(", "));
         }
         print!("{text}");
+        Ok(())
+    }
+}
+
+#[derive(Debug, Args)]
+struct ExperimentArgs {
+    /// Config file; default: the embedded simulator config (config/sim.toml).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Number of control iterations (the paper: 1500 at dt = 0.005 s).
+    #[arg(long, default_value_t = 1500)]
+    iterations: usize,
+    /// Override the law of the config (`task` or `paper`).
+    #[arg(long, value_parser = ["task", "paper"])]
+    law: Option<String>,
+}
+
+impl ExperimentArgs {
+    fn run(self) -> Outcome {
+        let config = match &self.config {
+            Some(path) => Config::load(path)?,
+            None => Config::embedded_sim()?,
+        };
+        let mut exp = config
+            .experiment(self.iterations)
+            .map_err(|e| Failure::Runtime(e.into()))?;
+        match self.law.as_deref() {
+            Some("task") => exp.law = ibvsd::ibvs::Law::Task,
+            Some("paper") => exp.law = ibvsd::ibvs::Law::Paper,
+            _ => {}
+        }
+        let result = ibvsd::experiment::run(&exp).map_err(|e| Failure::Runtime(e.into()))?;
+        let k = &exp.intrinsics;
+        println!(
+            "IBVS experiment: {:?} law, {:?} interaction matrix, lambda = {}, dt = {} s, {} iterations, {}x{} px",
+            exp.law, exp.variant, exp.lambda, exp.dt, exp.iterations, k.width, k.height
+        );
+        println!("q0 = {:?}  q* = {:?}", exp.q0, exp.q_star);
+        println!("{:>8} {:>12} {:>14}", "t (s)", "|e| (px)", "exp(-lambda t)");
+        let e0 = result.error_norms[0];
+        let t_end = exp.dt * exp.iterations as f64;
+        let mut t = 0.0;
+        while t <= t_end + 1e-9 {
+            if let Some(e) = result.error_at(t, exp.dt) {
+                println!("{t:>8.2} {e:>12.4} {:>14.4}", e0 * (-exp.lambda * t).exp());
+            }
+            t += 0.5;
+        }
+        let last = result.error_norms.last().copied().unwrap_or(f64::NAN);
+        println!("final |e| = {last:.4} px; q_final = {:?}", result.q_final);
+        println!(
+            "joint held by a limit in {} steps, speed saturated in {} steps",
+            result.held_steps, result.saturated_steps
+        );
         Ok(())
     }
 }

@@ -225,9 +225,11 @@ pub struct IbvsConfig {
     /// Depth policy. Default: the table plane z = 0 in the base frame
     /// (true depths for the tea bag on the table).
     pub depth: Depth,
-    /// Damping μ of the pseudo-inverses, (AᵀA + μ²I)⁻¹Aᵀ. Default 0: the
-    /// plain Moore–Penrose inverse the reference vectors use.
-    pub pinv_damping: f64,
+    /// Condition number above which the pseudo-inverses damp their
+    /// smallest singular values (near a singularity the plain inverse would
+    /// command huge joint rates). Below it the inverse is the plain
+    /// Moore–Penrose one the reference vectors use. Default 1e4; ≥ 1.
+    pub pinv_max_condition: f64,
     /// The goal. Default joints q* = (0, 0, −0.4, 1.6) rad (the paper's).
     pub desired: DesiredFeatures,
     /// Converged when ‖e‖ stays below this many pixels (at the intrinsics
@@ -253,7 +255,7 @@ impl Default for IbvsConfig {
                 normal: [0.0, 0.0, 1.0],
                 offset: 0.0,
             },
-            pinv_damping: 0.0,
+            pinv_max_condition: 1e4,
             desired: DesiredFeatures::Joints([0.0, 0.0, -0.4, 1.6]),
             convergence_px: 4.0,
             convergence_dwell_s: 0.5,
@@ -303,7 +305,16 @@ impl IbvsConfig {
                 })?;
             }
         }
-        non_negative("ibvs.pinv_damping", self.pinv_damping, "")?;
+        ensure(
+            self.pinv_max_condition.is_finite() && self.pinv_max_condition >= 1.0,
+            "ibvs.pinv_max_condition",
+            || {
+                format!(
+                    "must be a finite number ≥ 1, is {}",
+                    self.pinv_max_condition
+                )
+            },
+        )?;
         match &self.desired {
             DesiredFeatures::Corners(c) => check_corners(c, image)?,
             DesiredFeatures::Joints(q) => {

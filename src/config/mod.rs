@@ -15,6 +15,7 @@
 
 mod camera;
 mod check;
+mod convert;
 mod detector;
 mod error;
 mod ibvs;
@@ -28,6 +29,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 pub use camera::{CameraConfig, CameraSource, Crop, Intrinsics, PixelFormat};
+pub use convert::ConvertError;
 pub use detector::{DetectorConfig, DetectorKind};
 pub use error::{ConfigError, Invalid, Location};
 pub use ibvs::{AdaptiveGain, Depth, DesiredFeatures, Gain, IbvsConfig, Interaction, Law};
