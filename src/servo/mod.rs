@@ -5,6 +5,12 @@
 //! DESIGN.md (radians, 0 at 2048 ticks, rad/s); sign/offset to DH angles is
 //! the kinematics' business, ticks and units are the driver's.
 
+pub mod control_table;
+pub mod dynamixel;
+pub mod units;
+
+pub use dynamixel::{BusStats, DynamixelBus, DynamixelConfig};
+
 /// Number of arm joints (OpenMANIPULATOR-X: ids 11–14).
 pub const N_JOINTS: usize = 4;
 
@@ -86,6 +92,46 @@ pub enum BusError {
     /// Any other I/O failure.
     #[error("servo bus: {0}")]
     Io(#[from] std::io::Error),
+    /// A driver configuration value is invalid (nothing was sent).
+    #[error("servo config '{field}': {reason}")]
+    Config {
+        /// Config field.
+        field: &'static str,
+        /// What is wrong with its value.
+        reason: String,
+    },
+    /// A commanded joint velocity was not a finite number.
+    #[error("servo {id}: goal velocity {value} is not finite")]
+    InvalidGoal {
+        /// Dynamixel id of the joint.
+        id: u8,
+        /// The value given, rad/s.
+        value: f64,
+    },
+    /// More consecutive failures than the configured budget: the bus is
+    /// not glitching, it is down (supervisor: fault mode).
+    #[error("servo bus: {consecutive} failed transactions in a row; last: {last}")]
+    FailureBudgetExhausted {
+        /// Failures in a row.
+        consecutive: u32,
+        /// The latest failure.
+        last: Box<BusError>,
+    },
+}
+
+impl BusError {
+    /// The servo to blame, where one is known.
+    pub fn servo_id(&self) -> Option<u8> {
+        match self {
+            Self::Startup { id, .. }
+            | Self::Timeout { id }
+            | Self::Protocol { id, .. }
+            | Self::Status { id, .. }
+            | Self::InvalidGoal { id, .. } => Some(*id),
+            Self::FailureBudgetExhausted { last, .. } => last.servo_id(),
+            Self::Open { .. } | Self::Io(_) | Self::Config { .. } => None,
+        }
+    }
 }
 
 /// The arm's servo chain.
