@@ -23,6 +23,7 @@ use dynamixel2::{ReadError, TransferError, WriteError};
 use serde::{Deserialize, Serialize};
 
 use super::control_table as ct;
+use super::status::{StatusError, StatusReader};
 use super::units::{self, JointCalibration};
 use super::{BusError, JointBus, JointState, JointVec, N_JOINTS, ServoHealth};
 
@@ -91,6 +92,13 @@ pub struct DynamixelConfig {
     /// Torque off after zeroing velocity in [`JointBus::stop`]. Default
     /// false: the arm would fall with the camera.
     pub torque_off_on_stop: bool,
+    /// After each Goal Velocity sync write, sync-read the goals back and
+    /// compare. A sync write has no status, so this is the only way to see a
+    /// goal the servo refused; it is also the barrier lockstep simulation
+    /// needs (the mock applies a sync write whenever its thread gets to it,
+    /// possibly after the stepped clock has moved on). Costs one more
+    /// transaction per cycle (18 B + 4 × 15 B ≈ 0.8 ms at 1 Mbps).
+    pub verify_goals: bool,
     /// Consecutive failed transactions tolerated; the next failure is
     /// reported as [`BusError::FailureBudgetExhausted`] so the supervisor
     /// can tell a glitch from a dead bus.
@@ -116,6 +124,7 @@ impl Default for DynamixelConfig {
             cycle_deadline_us: 3_000,
             drive_mode: 0,
             torque_off_on_stop: false,
+            verify_goals: false,
             failure_budget: 3,
             gripper_open_ticks: 2048 - 300,
             gripper_closed_ticks: 2048 + 300,
@@ -235,6 +244,7 @@ const BUFFER_SIZE: usize = 1024;
 /// the servos' Bus Watchdog instead.
 pub struct DynamixelBus {
     bus: RawBus,
+    reader: StatusReader,
     cfg: DynamixelConfig,
     calib: [JointCalibration; N_JOINTS],
     velocity_limit: [u32; N_JOINTS],
@@ -272,10 +282,15 @@ impl DynamixelBus {
         // A write that cannot complete within a cycle is a bus failure, not a wait.
         port.set_write_timeout(cfg.cycle_deadline().max(Duration::from_millis(10)))
             .map_err(|e| open_err(e.to_string()))?;
+        let reader = StatusReader::new(
+            port.try_clone().map_err(|e| open_err(e.to_string()))?,
+            BUFFER_SIZE,
+        );
         let bus = RawBus::with_buffers(port, vec![0; BUFFER_SIZE], vec![0; BUFFER_SIZE])
             .map_err(|e| open_err(format!("{e}")))?;
         let mut me = Self {
             bus,
+            reader,
             calib: cfg.calibration(),
             cfg,
             velocity_limit: [0; N_JOINTS],
@@ -471,7 +486,7 @@ impl DynamixelBus {
     fn sync_write_goals(&mut self, goals: &[i32; N_JOINTS]) -> Result<(), BusError> {
         let t0 = Instant::now();
         let ids = self.cfg.joint_ids;
-        let r = self
+        let mut r = self
             .bus
             .sync_write_u32(
                 ct::GOAL_VELOCITY,
@@ -483,23 +498,42 @@ impl DynamixelBus {
                     }),
             )
             .map_err(write_to_bus_error);
+        if r.is_ok() && self.cfg.verify_goals {
+            r = self.verify_goals(goals, t0 + self.cfg.cycle_deadline());
+        }
         self.stats.last_write = t0.elapsed();
         self.account(r)
     }
 
+    /// Read Goal Velocity back and compare with what was sent.
+    fn verify_goals(&mut self, sent: &[i32; N_JOINTS], deadline: Instant) -> Result<(), BusError> {
+        let ids = self.cfg.joint_ids;
+        let mut back = [0i32; N_JOINTS];
+        self.sync_read_deadline(&ids, ct::GOAL_VELOCITY, 4, deadline, false, |i, p| {
+            back[i] = i32::from_le_bytes([p[0], p[1], p[2], p[3]]);
+        })?;
+        match (0..N_JOINTS).find(|&i| back[i] != sent[i]) {
+            Some(i) => Err(BusError::GoalRefused {
+                id: ids[i],
+                sent: sent[i],
+                read_back: back[i],
+            }),
+            None => Ok(()),
+        }
+    }
+
     /// Sync read `count` bytes at `address` from `ids` with one absolute
-    /// deadline; `on_data(index, params)` per reply. Replies come back in
-    /// request order (each servo waits for the previous one on the wire), so
-    /// an error that carries no id (CRC, status error) is attributed to the
-    /// first servo not yet heard from.
+    /// deadline; `on_data(index, params)` per reply.
     fn sync_read_deadline(
         &mut self,
         ids: &[u8],
         address: u16,
         count: u16,
         deadline: Instant,
-        mut on_data: impl FnMut(usize, &[u8]),
+        accept_alert: bool,
+        on_data: impl FnMut(usize, &[u8]),
     ) -> Result<(), BusError> {
+        self.reader.clear();
         self.bus
             .write_instruction(
                 packet_id::BROADCAST,
@@ -512,43 +546,85 @@ impl DynamixelBus {
                 },
             )
             .map_err(write_to_bus_error)?;
+        self.collect_replies(ids, count, deadline, accept_alert, on_data)
+    }
+
+    /// Collect one reply of `count` data bytes from each of `ids` before
+    /// `deadline`. Replies come back in request order (each servo waits for
+    /// the previous one on the wire), so a missing reply is blamed on the
+    /// first servo not yet heard from; a corrupt frame on the id it claims
+    /// (or, if that id is not one we asked, the first one not yet heard).
+    /// With `accept_alert`, a status whose only error is the hardware alert
+    /// bit is data (health reads report the alert themselves); otherwise it
+    /// is a [`BusError::Status`].
+    fn collect_replies(
+        &mut self,
+        ids: &[u8],
+        count: u16,
+        deadline: Instant,
+        accept_alert: bool,
+        mut on_data: impl FnMut(usize, &[u8]),
+    ) -> Result<(), BusError> {
         let mut got = [false; 256];
         let mut received = 0;
         while received < ids.len() {
             let pending = ids
                 .iter()
                 .copied()
-                .find(|id| !got[*id as usize])
+                .find(|id| !got[usize::from(*id)])
                 .unwrap_or(ids[0]);
-            match self.bus.read_status_response_deadline(deadline) {
-                Ok(pkt) => {
-                    let id = pkt.packet_id();
-                    let Some(idx) = ids.iter().position(|&x| x == id) else {
-                        return Err(BusError::Protocol {
-                            id: pending,
-                            reason: format!("reply from unexpected id {id}"),
-                        });
-                    };
-                    if got[id as usize] {
-                        return Err(BusError::Protocol {
-                            id,
-                            reason: "duplicate reply".into(),
-                        });
-                    }
-                    let params = pkt.parameters();
-                    if params.len() != usize::from(count) {
-                        return Err(BusError::Protocol {
-                            id,
-                            reason: format!("{} data bytes, expected {count}", params.len()),
-                        });
-                    }
-                    check_alert_code(id, pkt.error())?;
-                    on_data(idx, params);
-                    got[id as usize] = true;
-                    received += 1;
+            let blame = |id: u8| if ids.contains(&id) { id } else { pending };
+            let st = match self.reader.next(deadline) {
+                Ok(st) => st,
+                Err(StatusError::Timeout) => return Err(BusError::Timeout { id: pending }),
+                Err(StatusError::Crc { id }) => {
+                    return Err(BusError::Protocol {
+                        id: blame(id),
+                        reason: format!("CRC mismatch (frame claims id {id})"),
+                    });
                 }
-                Err(e) => return Err(read_to_bus_error(pending, e)),
+                Err(StatusError::NotStatus { id, instruction }) => {
+                    return Err(BusError::Protocol {
+                        id: blame(id),
+                        reason: format!("instruction {instruction:#04x} where a status was due"),
+                    });
+                }
+                Err(StatusError::Io(e)) => return Err(BusError::Io(e)),
+            };
+            let id = st.id;
+            let Some(idx) = ids.iter().position(|&x| x == id) else {
+                return Err(BusError::Protocol {
+                    id: pending,
+                    reason: format!("reply from unexpected id {id}"),
+                });
+            };
+            if got[usize::from(id)] {
+                return Err(BusError::Protocol {
+                    id,
+                    reason: "duplicate reply".into(),
+                });
             }
+            let error = if accept_alert {
+                st.error & 0x7f
+            } else {
+                st.error
+            };
+            if error != 0 {
+                return Err(BusError::Status {
+                    id,
+                    code: st.error,
+                    hardware_alert: st.error & 0x80 != 0,
+                });
+            }
+            if st.params.len() != usize::from(count) {
+                return Err(BusError::Protocol {
+                    id,
+                    reason: format!("{} data bytes, expected {count}", st.params.len()),
+                });
+            }
+            on_data(idx, st.params);
+            got[usize::from(id)] = true;
+            received += 1;
         }
         Ok(())
     }
@@ -597,7 +673,7 @@ impl JointBus for DynamixelBus {
         let ids = self.cfg.joint_ids;
         let calib = self.calib;
         let mut st = JointState::default();
-        let r = self.sync_read_deadline(&ids, ct::PRESENT_VELOCITY, 8, deadline, |i, p| {
+        let r = self.sync_read_deadline(&ids, ct::PRESENT_VELOCITY, 8, deadline, false, |i, p| {
             let vel = i32::from_le_bytes([p[0], p[1], p[2], p[3]]);
             let pos = i32::from_le_bytes([p[4], p[5], p[6], p[7]]);
             st.qdot[i] = calib[i].joint_rate(vel);
@@ -640,7 +716,7 @@ impl JointBus for DynamixelBus {
         let deadline = self.deadline_for(ids.len(), HEALTH_LEN);
         let mut out = [ServoHealth::default(); N_JOINTS];
         let at = |p: &[u8], addr: u16| p[usize::from(addr - HEALTH_START)];
-        let r = self.sync_read_deadline(&ids, HEALTH_START, HEALTH_LEN, deadline, |i, p| {
+        let r = self.sync_read_deadline(&ids, HEALTH_START, HEALTH_LEN, deadline, true, |i, p| {
             let v = u16::from_le_bytes([
                 at(p, ct::PRESENT_INPUT_VOLTAGE),
                 at(p, ct::PRESENT_INPUT_VOLTAGE + 1),
@@ -654,52 +730,7 @@ impl JointBus for DynamixelBus {
                 temperature: f64::from(at(p, ct::PRESENT_TEMPERATURE)),
             };
         });
-        // A latched hardware error sets the alert bit: the health read is
-        // exactly where the caller wants to *see* it, not an error.
-        let r = match r {
-            Err(BusError::Status {
-                hardware_alert: true,
-                code,
-                ..
-            }) if code & 0x7f == 0 => self.health_one_by_one(),
-            other => other.map(|()| out),
-        };
-        self.account(r)
-    }
-}
-
-impl DynamixelBus {
-    /// Health when some servo has its alert bit set: read each servo alone so
-    /// the alert does not hide the others' data.
-    fn health_one_by_one(&mut self) -> Result<[ServoHealth; N_JOINTS], BusError> {
-        let ids = self.cfg.joint_ids;
-        let mut out = [ServoHealth::default(); N_JOINTS];
-        for (i, &id) in ids.iter().enumerate() {
-            let p = self
-                .bus
-                .read(id, HEALTH_START, HEALTH_LEN)
-                .map_err(|e| transfer_to_bus_error(id, e))?
-                .data;
-            if p.len() != usize::from(HEALTH_LEN) {
-                return Err(BusError::Protocol {
-                    id,
-                    reason: format!("{} data bytes, expected {HEALTH_LEN}", p.len()),
-                });
-            }
-            let at = |addr: u16| p[usize::from(addr - HEALTH_START)];
-            out[i] = ServoHealth {
-                id,
-                hardware_error: at(ct::HARDWARE_ERROR_STATUS),
-                bus_watchdog: at(ct::BUS_WATCHDOG) as i8,
-                torque_enabled: at(ct::TORQUE_ENABLE) != 0,
-                voltage: f64::from(u16::from_le_bytes([
-                    at(ct::PRESENT_INPUT_VOLTAGE),
-                    at(ct::PRESENT_INPUT_VOLTAGE + 1),
-                ])) * units::VOLTAGE_UNIT_V,
-                temperature: f64::from(at(ct::PRESENT_TEMPERATURE)),
-            };
-        }
-        Ok(out)
+        self.account(r.map(|()| out))
     }
 }
 
@@ -724,18 +755,6 @@ fn check_alert(id: u8, alert: bool) -> Result<(), BusError> {
         Err(BusError::Status {
             id,
             code: 0x80,
-            hardware_alert: true,
-        })
-    } else {
-        Ok(())
-    }
-}
-
-fn check_alert_code(id: u8, error: u8) -> Result<(), BusError> {
-    if error & 0x80 != 0 {
-        Err(BusError::Status {
-            id,
-            code: error,
             hardware_alert: true,
         })
     } else {

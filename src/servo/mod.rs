@@ -7,6 +7,7 @@
 
 pub mod control_table;
 pub mod dynamixel;
+pub mod status;
 pub mod units;
 
 pub use dynamixel::{BusStats, DynamixelBus, DynamixelConfig};
@@ -108,6 +109,17 @@ pub enum BusError {
         /// The value given, rad/s.
         value: f64,
     },
+    /// A goal read back after a sync write is not the one sent: the servo
+    /// refused it (a sync write gets no status to say so).
+    #[error("servo {id}: goal velocity {sent} not applied (reads back {read_back})")]
+    GoalRefused {
+        /// Dynamixel id.
+        id: u8,
+        /// Register value sent.
+        sent: i32,
+        /// Register value read back.
+        read_back: i32,
+    },
     /// More consecutive failures than the configured budget: the bus is
     /// not glitching, it is down (supervisor: fault mode).
     #[error("servo bus: {consecutive} failed transactions in a row; last: {last}")]
@@ -127,7 +139,8 @@ impl BusError {
             | Self::Timeout { id }
             | Self::Protocol { id, .. }
             | Self::Status { id, .. }
-            | Self::InvalidGoal { id, .. } => Some(*id),
+            | Self::InvalidGoal { id, .. }
+            | Self::GoalRefused { id, .. } => Some(*id),
             Self::FailureBudgetExhausted { last, .. } => last.servo_id(),
             Self::Open { .. } | Self::Io(_) | Self::Config { .. } => None,
         }
