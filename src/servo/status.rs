@@ -145,10 +145,13 @@ impl StatusReader {
             self.port.set_read_timeout(left).map_err(StatusError::Io)?;
             match self.port.read(&mut self.buf[self.len..]) {
                 Ok(n) => self.len += n,
-                Err(e) if e.kind() == ErrorKind::TimedOut || e.kind() == ErrorKind::WouldBlock => {
-                    return Err(StatusError::Timeout);
-                }
-                Err(e) if e.kind() == ErrorKind::Interrupted => {}
+                // The port's poll timeout has millisecond granularity and may
+                // wake early: the deadline check at the loop top decides.
+                Err(e)
+                    if matches!(
+                        e.kind(),
+                        ErrorKind::TimedOut | ErrorKind::WouldBlock | ErrorKind::Interrupted
+                    ) => {}
                 Err(e) => return Err(StatusError::Io(e)),
             }
         }
