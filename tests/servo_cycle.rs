@@ -222,3 +222,36 @@ fn health_gripper_and_torque_off_on_stop() {
     assert!(h.iter().all(|s| !s.torque_enabled));
     chain.shutdown();
 }
+
+/// Present Velocity −1 (`FF FF FF FF`) followed by a Present Position whose
+/// low byte is `FD` is byte-stuffed on the wire (`FF FF FD FD`).
+/// dynamixel2 0.9.1's unstuffer misses it after a run of three `FF`; the
+/// driver's own status reader must not.
+#[test]
+fn stuffed_reply_after_ff_run_is_decoded() {
+    let ticks = 0x08FD; // 2301: low byte FD
+    let angle = f64::from(ticks - 2048) * RAD_PER_TICK;
+    let (clock, chain) = chain_with(ChainConfig {
+        initial_angles: vec![angle, 0.0, 0.0, 0.0],
+        ..ChainConfig::default()
+    });
+    let mut bus = DynamixelBus::open(driver_cfg(&chain)).unwrap();
+    bus.write_velocities(&[-VELOCITY_UNIT_RAD_S, 0.0, 0.0, 0.0])
+        .unwrap();
+    clock.advance(DT); // moves 0.08 tick: Present Position stays 2301
+    let st = bus.read_state().expect("stuffed reply decodes");
+    assert!((st.q[0] - angle).abs() < 1e-12);
+    assert!((st.qdot[0] + VELOCITY_UNIT_RAD_S).abs() < 1e-12);
+    drop(bus);
+
+    // The upstream parser on the same bytes (documents why the driver has
+    // its own reader): the reply comes out one byte too long.
+    let mut raw = dynamixel2::Bus::open(chain.tty_path(), 1_000_000).unwrap();
+    let mut lens = Vec::new();
+    raw.sync_read_cb(&[11], 128, 8, |r| {
+        lens.push(r.map(|r| r.data.len()).map_err(|e| e.to_string()))
+    })
+    .unwrap();
+    println!("dynamixel2 0.9.1 sync_read_cb on the stuffed reply: {lens:?}");
+    chain.shutdown();
+}

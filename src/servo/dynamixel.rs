@@ -224,10 +224,15 @@ pub struct BusStats {
     pub total_failures: u64,
     /// Transactions since open.
     pub transactions: u64,
+    /// Times the line was drained after a failure.
+    pub resyncs: u64,
 }
 
 type RawBus = dynamixel2::Bus<Vec<u8>, Vec<u8>>;
 
+/// Quiet time that proves no reply is still in flight (a 4-servo reply
+/// train at 1 Mbps is < 0.1 ms per servo; the port's timer has 1 ms steps).
+const RESYNC_QUIET: Duration = Duration::from_millis(1);
 /// Bytes of a status packet around its parameters (header 9 + CRC 2).
 const STATUS_OVERHEAD: u32 = 11;
 /// Health block: Torque Enable (64) … Present Temperature (146).
@@ -245,6 +250,8 @@ const BUFFER_SIZE: usize = 1024;
 pub struct DynamixelBus {
     bus: RawBus,
     reader: StatusReader,
+    /// The last transaction failed: drain the line before the next one.
+    resync: bool,
     cfg: DynamixelConfig,
     calib: [JointCalibration; N_JOINTS],
     velocity_limit: [u32; N_JOINTS],
@@ -291,6 +298,7 @@ impl DynamixelBus {
         let mut me = Self {
             bus,
             reader,
+            resync: false,
             calib: cfg.calibration(),
             cfg,
             velocity_limit: [0; N_JOINTS],
@@ -438,6 +446,7 @@ impl DynamixelBus {
         } else {
             self.cfg.gripper_closed_ticks
         };
+        self.begin_transaction();
         let r = self.bus.write_u32(id, ct::GOAL_POSITION, ticks as u32);
         let r = r
             .map_err(|e| transfer_to_bus_error(id, e))
@@ -482,8 +491,20 @@ impl DynamixelBus {
         })
     }
 
+    /// Before a transaction: after a failure, wait for the line to go quiet
+    /// (bounded by the cycle deadline) so late replies are not mistaken for
+    /// answers to this one.
+    fn begin_transaction(&mut self) {
+        if std::mem::take(&mut self.resync) {
+            self.stats.resyncs += 1;
+            self.reader
+                .drain_until_quiet(RESYNC_QUIET, self.cfg.cycle_deadline());
+        }
+    }
+
     /// One sync write of Goal Velocity (raw register values) to all joints.
     fn sync_write_goals(&mut self, goals: &[i32; N_JOINTS]) -> Result<(), BusError> {
+        self.begin_transaction();
         let t0 = Instant::now();
         let ids = self.cfg.joint_ids;
         let mut r = self
@@ -533,6 +554,7 @@ impl DynamixelBus {
         accept_alert: bool,
         on_data: impl FnMut(usize, &[u8]),
     ) -> Result<(), BusError> {
+        self.begin_transaction();
         self.reader.clear();
         self.bus
             .write_instruction(
@@ -648,6 +670,7 @@ impl DynamixelBus {
                 Ok(v)
             }
             Err(e) => {
+                self.resync = true;
                 self.stats.consecutive_failures += 1;
                 self.stats.total_failures += 1;
                 let n = self.stats.consecutive_failures;
@@ -700,6 +723,7 @@ impl JointBus for DynamixelBus {
         self.sync_write_goals(&[0; N_JOINTS])?;
         if self.cfg.torque_off_on_stop {
             for id in self.cfg.joint_ids {
+                self.begin_transaction();
                 let r = self
                     .bus
                     .write_u8(id, ct::TORQUE_ENABLE, 0)

@@ -87,6 +87,35 @@ impl StatusReader {
         self.used = 0;
     }
 
+    /// Read and discard until the line has been quiet for `quiet` (the
+    /// port's timeout granularity is 1 ms) or `max` has passed. After a
+    /// failed transaction, replies may still be in flight (a late servo, or
+    /// the mock still pacing out its answers); without this they would be
+    /// taken as answers to the next request, one transaction behind for
+    /// good. Returns the number of bytes discarded.
+    pub fn drain_until_quiet(
+        &mut self,
+        quiet: std::time::Duration,
+        max: std::time::Duration,
+    ) -> usize {
+        self.clear();
+        let end = Instant::now() + max;
+        let mut dropped = 0;
+        let mut scratch = [0u8; 256];
+        while Instant::now() < end {
+            if self.port.set_read_timeout(quiet).is_err() {
+                break;
+            }
+            match self.port.read(&mut scratch) {
+                Ok(0) => break,
+                Ok(n) => dropped += n,
+                Err(e) if e.kind() == ErrorKind::Interrupted => {}
+                Err(_) => break, // timed out: quiet
+            }
+        }
+        dropped
+    }
+
     fn consume(&mut self, n: usize) {
         self.buf.copy_within(n..self.len, 0);
         self.len -= n;
