@@ -75,15 +75,14 @@ fn thousand_lockstep_cycles_integrate_as_commanded() {
         let st = bus
             .read_state()
             .unwrap_or_else(|e| panic!("cycle {k}: {e}"));
-        for j in 0..4 {
-            let err = (st.q[j] - expected[j]).abs();
+        for (j, want_q) in expected.iter().enumerate() {
+            let err = (st.q[j] - want_q).abs();
             worst = worst.max(err);
             assert!(
                 err <= tol,
-                "cycle {k} joint {}: q {} vs ∫q̇dt {}",
+                "cycle {k} joint {}: q {} vs ∫q̇dt {want_q}",
                 j + 1,
                 st.q[j],
-                expected[j]
             );
             if k > 0 {
                 // Present Velocity is the previous command (infinite accel).
