@@ -6,9 +6,18 @@
 //! (the official SDK's flat timeout), so one unplugged servo would stall the
 //! 200 Hz control thread for 34 ms × N. Here every cycle writes the
 //! instruction with [`dynamixel2::Bus::write_instruction`] and collects the
-//! replies with [`dynamixel2::Bus::read_status_response_deadline`] against a
-//! single absolute deadline ([`DynamixelConfig::cycle_deadline_us`]), and a
-//! missing, corrupt or error reply becomes a [`BusError`] naming the servo.
+//! replies against one absolute deadline
+//! ([`DynamixelConfig::cycle_deadline_us`]); a missing, corrupt or error
+//! reply becomes a [`BusError`] naming the servo. The replies are parsed by
+//! [`super::status::StatusReader`] rather than
+//! `Bus::read_status_response_deadline`, whose 0.9.1 unstuffing mis-decodes
+//! `FF FF FF FD` (see that module). Start-up, which is not time-critical and
+//! moves only small values, uses `dynamixel2`'s ping/read/write as they are.
+//!
+//! Cycle shape the control loop should use: `read_state`, compute,
+//! `write_velocities`, wait for the next period. After a failed transaction
+//! the next one first waits for the line to go quiet (≥ 1 ms) so late
+//! replies are not mistaken for fresh ones.
 //!
 //! Real hardware: a U2D2 (FTDI) adapter buffers bytes for 16 ms by default;
 //! set its latency timer to 1 ms
