@@ -254,3 +254,31 @@ fn stuffed_reply_after_ff_run_is_decoded() {
     println!("dynamixel2 0.9.1 sync_read_cb on the stuffed reply: {lens:?}");
     chain.shutdown();
 }
+
+/// Without `verify_goals` (the real-bus default), `stop` still reads the
+/// zero back, so it is confirmed in the servo, not assumed.
+#[test]
+fn stop_is_confirmed_even_without_verify_goals() {
+    let (_clock, chain) = chain();
+    let mut bus = DynamixelBus::open(DynamixelConfig {
+        verify_goals: false,
+        ..driver_cfg(&chain)
+    })
+    .unwrap();
+    bus.write_velocities(&[0.3, -0.3, 0.3, -0.3]).unwrap();
+    bus.stop().unwrap();
+    for id in JOINTS {
+        assert_eq!(
+            chain.servo_snapshot(id).unwrap().goal_velocity,
+            0,
+            "servo {id}"
+        );
+    }
+    // With servo 13 gone the confirmation fails and names it.
+    chain.faults().unplug(13);
+    match bus.stop() {
+        Err(BusError::Timeout { id: 13 }) => {}
+        other => panic!("expected Timeout for 13, got {other:?}"),
+    }
+    chain.shutdown();
+}

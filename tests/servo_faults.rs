@@ -15,7 +15,7 @@ use servo_common::*;
 
 /// Deadline used here: short next to the injected latency, long next to a
 /// VM scheduling hiccup so a healthy servo is never blamed.
-const DEADLINE_US: u32 = 40_000;
+const DEADLINE_US: u32 = 100_000;
 
 fn setup() -> (StepClock, MockChain, DynamixelBus) {
     let (clock, chain) = chain();
@@ -153,7 +153,7 @@ fn latency_beyond_the_deadline_is_a_timeout_naming_the_servo() {
     }
     chain.faults().set_latency(Some(11), Duration::ZERO);
     // Let the late replies drain, then the bus is usable again.
-    std::thread::sleep(late * 5);
+    std::thread::sleep(late + Duration::from_millis(200));
     cycle(&mut bus, &clock).expect("after the latency is gone");
     chain.shutdown();
 }

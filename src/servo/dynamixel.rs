@@ -728,8 +728,15 @@ impl JointBus for DynamixelBus {
         }
     }
 
+    /// The zero is always read back (whatever `verify_goals` says): a stop
+    /// that did not land must be an error, not a belief.
     fn stop(&mut self) -> Result<(), BusError> {
         self.sync_write_goals(&[0; N_JOINTS])?;
+        if !self.cfg.verify_goals {
+            let deadline = Instant::now() + self.cfg.cycle_deadline();
+            let r = self.verify_goals(&[0; N_JOINTS], deadline);
+            self.account(r)?;
+        }
         if self.cfg.torque_off_on_stop {
             for id in self.cfg.joint_ids {
                 self.begin_transaction();
@@ -853,6 +860,14 @@ fn describe_transfer(e: &TransferError) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn bus_is_a_sendable_joint_bus() {
+        fn takes(_: Option<Box<dyn JointBus>>) {}
+        fn send<T: Send>() {}
+        send::<DynamixelBus>();
+        takes(None::<Box<DynamixelBus>>.map(|b| b as Box<dyn JointBus>));
+    }
 
     #[test]
     fn default_config_is_valid_and_matches_design() {

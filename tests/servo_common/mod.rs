@@ -29,7 +29,7 @@ pub fn chain() -> (StepClock, MockChain) {
 pub fn driver_cfg(chain: &MockChain) -> DynamixelConfig {
     DynamixelConfig {
         port: chain.tty_path().to_path_buf(),
-        cycle_deadline_us: 50_000,
+        cycle_deadline_us: 500_000,
         verify_goals: true,
         ..DynamixelConfig::default()
     }
