@@ -38,8 +38,6 @@ use super::{BusError, JointBus, JointState, JointVec, N_JOINTS, ServoHealth};
 
 /// Start-up step names, as they appear in [`BusError::Startup`].
 pub mod step {
-    /// Config validation (before any byte is sent).
-    pub const CONFIG: &str = "config";
     /// Ping the servo.
     pub const PING: &str = "ping";
     /// Model number from the ping reply.
