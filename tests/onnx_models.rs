@@ -21,8 +21,15 @@ fn valid_model_matches_the_rust_reference_at_model_size() {
     let r = GridReference::load();
     let mut det = load("kp_valid");
     let c = det.contract().clone();
-    assert_eq!((c.width, c.height, c.layout, c.has_scores), (320, 180, Layout::Nchw, true));
-    assert!(c.defaulted.is_empty(), "all metadata present: {:?}", c.defaulted);
+    assert_eq!(
+        (c.width, c.height, c.layout, c.has_scores),
+        (320, 180, Layout::Nchw, true)
+    );
+    assert!(
+        c.defaulted.is_empty(),
+        "all metadata present: {:?}",
+        c.defaulted
+    );
     for seed in 0..3 {
         let frame = random_frame(320, 180, seed);
         let f = r.features(&frame, &c.preprocess);
@@ -41,7 +48,12 @@ fn valid_model_matches_the_reference_after_area_downscale() {
         let frame = random_frame(w, h, u64::from(w));
         let f = r.features(&frame, &pre);
         let (corners, _) = det.infer_raw(&frame).unwrap();
-        assert_close(&corners, &r.corners(&f), TOL, &format!("corners at {w}x{h}"));
+        assert_close(
+            &corners,
+            &r.corners(&f),
+            TOL,
+            &format!("corners at {w}x{h}"),
+        );
     }
 }
 
@@ -52,10 +64,19 @@ fn detect_converts_to_frame_pixels_in_model_order() {
     let frame = random_frame(1280, 720, 9);
     let f = r.features(&frame, &det.contract().preprocess);
     let want = r.corners(&f);
-    let d = det.detect(&frame).unwrap().expect("valid model finds the target");
+    let d = det
+        .detect(&frame)
+        .unwrap()
+        .expect("valid model finds the target");
     for i in 0..4 {
-        assert!((d.corners[i][0] - want[2 * i] * 1280.0).abs() < TOL * 1280.0, "u{i}");
-        assert!((d.corners[i][1] - want[2 * i + 1] * 720.0).abs() < TOL * 720.0, "v{i}");
+        assert!(
+            (d.corners[i][0] - want[2 * i] * 1280.0).abs() < TOL * 1280.0,
+            "u{i}"
+        );
+        assert!(
+            (d.corners[i][1] - want[2 * i + 1] * 720.0).abs() < TOL * 720.0,
+            "v{i}"
+        );
     }
     // The model's order is TL, TR, BR, BL and is kept.
     assert_eq!(ibvsd::keypoints::order_corners(d.corners), d.corners);
@@ -75,23 +96,47 @@ fn metadata_preprocessing_is_honoured() {
 
     let mut plain = load("kp_nometa");
     let c = plain.contract().clone();
-    assert_eq!(c.preprocess, Preprocess::default(), "defaults: 1/255, mean 0, std 1");
+    assert_eq!(
+        c.preprocess,
+        Preprocess::default(),
+        "defaults: 1/255, mean 0, std 1"
+    );
     assert_eq!(c.layout, Layout::Nchw, "layout read from the shape");
     assert!(!c.has_scores);
     assert_eq!(
         c.defaulted,
-        vec!["ibvsd.layout", "ibvsd.scale", "ibvsd.mean", "ibvsd.std", "ibvsd.corner_order"]
+        vec![
+            "ibvsd.layout",
+            "ibvsd.scale",
+            "ibvsd.mean",
+            "ibvsd.std",
+            "ibvsd.corner_order"
+        ]
     );
 
     let frame = random_frame(320, 180, 5);
     let (a, _) = valid.infer_raw(&frame).unwrap();
     let (b, sb) = plain.infer_raw(&frame).unwrap();
-    assert_close(&a, &r.corners(&r.features(&frame, &imagenet())), TOL, "imagenet");
-    assert_close(&b, &r.corners(&r.features(&frame, &Preprocess::default())), TOL, "default");
+    assert_close(
+        &a,
+        &r.corners(&r.features(&frame, &imagenet())),
+        TOL,
+        "imagenet",
+    );
+    assert_close(
+        &b,
+        &r.corners(&r.features(&frame, &Preprocess::default())),
+        TOL,
+        "default",
+    );
     assert_eq!(sb, [1.0; 4], "no scores output: confidence 1");
     // The two preprocessings give visibly different outputs, so the
     // comparisons above could not pass with the metadata ignored.
-    let diff = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
+    let diff = a
+        .iter()
+        .zip(&b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0f32, f32::max);
     assert!(diff > 1e-3, "metadata made no difference ({diff})");
 }
 
@@ -102,7 +147,7 @@ fn nhwc_model_with_metadata() {
     let c = det.contract().clone();
     assert_eq!((c.layout, c.width, c.height), (Layout::Nhwc, 320, 180));
     let want = Preprocess {
-        scale: 0.007_843_137_3,
+        scale: 2.0 / 255.0,
         mean: [1.0; 3],
         std: [1.0; 3],
     };
@@ -131,8 +176,14 @@ fn malformed_models_are_clear_load_errors() {
         let cfg = config(name);
         let msg = error_text(OnnxDetector::load(&cfg));
         println!("{name}: {msg}");
-        assert!(msg.contains(&format!("{name}.onnx")), "{name}: error does not name the file: {msg}");
-        assert!(msg.contains(phrase), "{name}: error does not say {phrase:?}: {msg}");
+        assert!(
+            msg.contains(&format!("{name}.onnx")),
+            "{name}: error does not name the file: {msg}"
+        );
+        assert!(
+            msg.contains(phrase),
+            "{name}: error does not say {phrase:?}: {msg}"
+        );
         assert!(msg.contains("contract"), "{name}: {msg}");
     }
 }
@@ -163,7 +214,10 @@ fn bad_frames_are_input_errors() {
     let mut short = Frame::new(320, 180);
     short.rgb.truncate(100);
     let msg = error_text(det.detect(&short));
-    assert!(msg.contains("bad input") && msg.contains("320x180"), "{msg}");
+    assert!(
+        msg.contains("bad input") && msg.contains("320x180"),
+        "{msg}"
+    );
     let msg = error_text(det.detect(&Frame::new(0, 0)));
     assert!(msg.contains("bad input"), "{msg}");
     // Still works afterwards; odd sizes are resampled (bilinear up, area down).
@@ -177,11 +231,17 @@ fn missing_model_file_names_the_path() {
     let mut cfg = config("kp_valid");
     cfg.model = root().join("tests/data/models/does_not_exist.onnx");
     let msg = error_text(OnnxDetector::load(&cfg));
-    assert!(msg.contains("does_not_exist.onnx") && msg.contains("does not exist"), "{msg}");
+    assert!(
+        msg.contains("does_not_exist.onnx") && msg.contains("does not exist"),
+        "{msg}"
+    );
     // A file that is not ONNX at all.
     cfg.model = root().join("tests/data/models/kp_grid_reference.json");
     let msg = error_text(OnnxDetector::load(&cfg));
-    assert!(msg.contains("kp_grid_reference.json") && msg.contains("cannot load the model"), "{msg}");
+    assert!(
+        msg.contains("kp_grid_reference.json") && msg.contains("cannot load the model"),
+        "{msg}"
+    );
 }
 
 #[test]
@@ -198,7 +258,10 @@ fn loads_concurrently_and_runs_on_another_thread() {
             .collect();
         handles.into_iter().map(|h| h.join().unwrap()).collect()
     });
-    assert!(outs.windows(2).all(|w| w[0] == w[1]), "same model, same frame, same output");
+    assert!(
+        outs.windows(2).all(|w| w[0] == w[1]),
+        "same model, same frame, same output"
+    );
     // A detector built here is Send: move it to the vision thread.
     let mut det = load("kp_valid");
     let got = std::thread::spawn(move || det.infer_raw(&random_frame(320, 180, 3)).unwrap().0)
@@ -235,6 +298,9 @@ fn cuda_request_falls_back_to_cpu() {
     if !det.uses_cuda() {
         let frame = random_frame(320, 180, 4);
         let mut cpu = load("kp_valid");
-        assert_eq!(det.infer_raw(&frame).unwrap(), cpu.infer_raw(&frame).unwrap());
+        assert_eq!(
+            det.infer_raw(&frame).unwrap(),
+            cpu.infer_raw(&frame).unwrap()
+        );
     }
 }

@@ -18,10 +18,10 @@ pub mod runtime;
 use std::path::{Path, PathBuf};
 
 use ort::AsPointer;
+use ort::session::IoBinding;
 use ort::session::Session;
 use ort::session::builder::SessionBuilder;
 use ort::value::Tensor;
-use ort::session::IoBinding;
 
 pub use self::contract::{CORNER_ORDER, Contract, DEFAULT_SCALE, Layout, Preprocess};
 pub use self::runtime::{LibrarySource, RuntimeError, resolve_library, site_packages_dirs};
@@ -121,24 +121,47 @@ impl OnnxDetector {
                 }
                 Err(e) => {
                     tracing::warn!(model = %model.display(), error = %e, "CUDA execution provider unavailable; running on the CPU");
-                    (commit(&mut builder(rt, cfg.threads, false).map_err(|e| load_error(&model, e))?, &model)
-                        .map_err(|e| load_error(&model, e))?, false)
+                    (
+                        commit(
+                            &mut builder(rt, cfg.threads, false)
+                                .map_err(|e| load_error(&model, e))?,
+                            &model,
+                        )
+                        .map_err(|e| load_error(&model, e))?,
+                        false,
+                    )
                 }
             }
         } else {
             let mut b = builder(rt, cfg.threads, false).map_err(|e| load_error(&model, e))?;
-            (commit(&mut b, &model).map_err(|e| load_error(&model, e))?, false)
+            (
+                commit(&mut b, &model).map_err(|e| load_error(&model, e))?,
+                false,
+            )
         };
 
         let meta = session
             .metadata()
             .map_err(|e| load_error(&model, format!("cannot read metadata: {e}")))?;
         let get = |k: &str| meta.custom(k);
-        let contract = contract::check(session.inputs(), session.outputs(), &get)
-            .map_err(|reason| load_error(&model, format!("does not fit the ibvsd model contract: {reason}")))?;
+        let contract =
+            contract::check(session.inputs(), session.outputs(), &get).map_err(|reason| {
+                load_error(
+                    &model,
+                    format!("does not fit the ibvsd model contract: {reason}"),
+                )
+            })?;
         if let Ok(keys) = meta.custom_keys() {
             for k in keys.iter().filter(|k| k.starts_with("ibvsd.")) {
-                if !["ibvsd.layout", "ibvsd.scale", "ibvsd.mean", "ibvsd.std", "ibvsd.corner_order"].contains(&k.as_str()) {
+                if ![
+                    "ibvsd.layout",
+                    "ibvsd.scale",
+                    "ibvsd.mean",
+                    "ibvsd.std",
+                    "ibvsd.corner_order",
+                ]
+                .contains(&k.as_str())
+                {
                     tracing::warn!(model = %model.display(), key = %k, "unknown ibvsd metadata key ignored");
                 }
             }
@@ -170,7 +193,8 @@ impl OnnxDetector {
         };
         let alloc = session.allocator();
         let tensor = |shape: Vec<i64>, what: &str| {
-            Tensor::<f32>::new(alloc, shape).map_err(|e| load_error(&model, format!("cannot allocate {what}: {e}")))
+            Tensor::<f32>::new(alloc, shape)
+                .map_err(|e| load_error(&model, format!("cannot allocate {what}: {e}")))
         };
         let input = tensor(in_shape, "the input tensor")?;
         let mut corners = tensor(out_shape(contract::CORNERS), "the corners output")?;
@@ -181,8 +205,12 @@ impl OnnxDetector {
         };
         let bind_err = |e: ort::Error| load_error(&model, format!("cannot bind tensors: {e}"));
         let mut binding = session.create_binding().map_err(bind_err)?;
-        binding.bind_input(contract::INPUT, &input).map_err(bind_err)?;
-        binding.bind_output(contract::CORNERS, &mut corners).map_err(bind_err)?;
+        binding
+            .bind_input(contract::INPUT, &input)
+            .map_err(bind_err)?;
+        binding
+            .bind_output(contract::CORNERS, &mut corners)
+            .map_err(bind_err)?;
         if let Some(s) = scores.as_mut() {
             binding.bind_output(contract::SCORES, s).map_err(bind_err)?;
         }
@@ -234,7 +262,10 @@ impl OnnxDetector {
     /// Runs the model on `frame` and returns the raw relative outputs
     /// (corners x1,y1..x4,y4 and scores, 1 when absent), before any
     /// plausibility check. For tests and tools.
-    pub fn infer_raw(&mut self, frame: &Frame) -> Result<([f32; 8], [f32; N_CORNERS]), DetectError> {
+    pub fn infer_raw(
+        &mut self,
+        frame: &Frame,
+    ) -> Result<([f32; 8], [f32; N_CORNERS]), DetectError> {
         let (w, h) = (frame.width as usize, frame.height as usize);
         if w == 0 || h == 0 || frame.rgb.len() != 3 * w * h {
             return Err(DetectError::Input {
@@ -253,13 +284,19 @@ impl OnnxDetector {
             reason: format!("{}: {e}", self.model.display()),
         };
         {
-            let (_, data) = self.input.try_extract_tensor_mut::<f32>().map_err(infer_err)?;
+            let (_, data) = self
+                .input
+                .try_extract_tensor_mut::<f32>()
+                .map_err(infer_err)?;
             self.resampler.run(&frame.rgb, w, h, data);
         }
         let outputs = self.session.run_binding(&self.binding).map_err(infer_err)?;
         drop(outputs);
         let mut corners = [0.0f32; 8];
-        let (_, c) = self.corners.try_extract_tensor::<f32>().map_err(infer_err)?;
+        let (_, c) = self
+            .corners
+            .try_extract_tensor::<f32>()
+            .map_err(infer_err)?;
         corners.copy_from_slice(&c[..8]);
         let mut scores = [1.0f32; N_CORNERS];
         if let Some(t) = &self.scores {
@@ -309,7 +346,11 @@ pub fn postprocess(
         std::array::from_fn(|i| [f64::from(rel[2 * i]) * fw, f64::from(rel[2 * i + 1]) * fh]);
     // Clockwise on screen (v down) = every turn has a positive cross product.
     for i in 0..N_CORNERS {
-        let (a, b, c) = (corners[i], corners[(i + 1) % N_CORNERS], corners[(i + 2) % N_CORNERS]);
+        let (a, b, c) = (
+            corners[i],
+            corners[(i + 1) % N_CORNERS],
+            corners[(i + 2) % N_CORNERS],
+        );
         let cross = (b[0] - a[0]) * (c[1] - b[1]) - (b[1] - a[1]) * (c[0] - b[0]);
         if cross <= 0.0 {
             return Err(Rejection::NotOrdered);
@@ -328,7 +369,13 @@ impl KeypointDetector for OnnxDetector {
             Ok(d) => Ok(Some(d)),
             Err(why) => {
                 self.rejected += 1;
-                tracing::debug!(seq = frame.seq, ?why, ?rel, ?scores, "ONNX output rejected: not found");
+                tracing::debug!(
+                    seq = frame.seq,
+                    ?why,
+                    ?rel,
+                    ?scores,
+                    "ONNX output rejected: not found"
+                );
                 Ok(None)
             }
         }
@@ -354,7 +401,8 @@ fn builder(rt: &runtime::Runtime, threads: usize, cuda: bool) -> Result<SessionB
 }
 
 fn commit(b: &mut SessionBuilder, model: &Path) -> Result<Session, String> {
-    b.commit_from_file(model).map_err(|e| format!("ONNX Runtime cannot load the model: {e}"))
+    b.commit_from_file(model)
+        .map_err(|e| format!("ONNX Runtime cannot load the model: {e}"))
 }
 
 /// Appends the CUDA execution provider through the C API.
@@ -372,7 +420,9 @@ fn register_cuda(b: &mut SessionBuilder) -> Result<(), String> {
         // SAFETY: a non-null status owns a NUL-terminated message; we read
         // it, then release the status exactly once.
         let msg = unsafe {
-            let m = std::ffi::CStr::from_ptr((api.GetErrorMessage)(s.0)).to_string_lossy().into_owned();
+            let m = std::ffi::CStr::from_ptr((api.GetErrorMessage)(s.0))
+                .to_string_lossy()
+                .into_owned();
             (api.ReleaseStatus)(s.0);
             m
         };
@@ -383,7 +433,8 @@ fn register_cuda(b: &mut SessionBuilder) -> Result<(), String> {
     status(unsafe { (api.CreateCUDAProviderOptions)(&mut opts) })?;
     // SAFETY: the session options pointer is live (owned by `b`); `opts` is
     // valid until released just below, and ONNX Runtime copies it.
-    let appended = status(unsafe { (api.SessionOptionsAppendExecutionProvider_CUDA_V2)(b.ptr_mut(), opts) });
+    let appended =
+        status(unsafe { (api.SessionOptionsAppendExecutionProvider_CUDA_V2)(b.ptr_mut(), opts) });
     // SAFETY: created above, released once.
     unsafe { (api.ReleaseCUDAProviderOptions)(opts) };
     appended
@@ -406,22 +457,37 @@ mod tests {
     fn rejects_bad_outputs() {
         let mut nan = SQUARE;
         nan[3] = f32::NAN;
-        assert_eq!(postprocess(&nan, &[1.0; 4], 0.5, 320, 180), Err(Rejection::NotFinite));
+        assert_eq!(
+            postprocess(&nan, &[1.0; 4], 0.5, 320, 180),
+            Err(Rejection::NotFinite)
+        );
         let mut out = SQUARE;
         out[0] = -0.06;
-        assert_eq!(postprocess(&out, &[1.0; 4], 0.5, 320, 180), Err(Rejection::Outside));
+        assert_eq!(
+            postprocess(&out, &[1.0; 4], 0.5, 320, 180),
+            Err(Rejection::Outside)
+        );
         out[0] = -0.04; // inside the margin
         assert!(postprocess(&out, &[1.0; 4], 0.5, 320, 180).is_ok());
-        assert_eq!(postprocess(&SQUARE, &[0.9, 0.4, 0.9, 0.9], 0.5, 320, 180), Err(Rejection::LowScore));
+        assert_eq!(
+            postprocess(&SQUARE, &[0.9, 0.4, 0.9, 0.9], 0.5, 320, 180),
+            Err(Rejection::LowScore)
+        );
         assert_eq!(
             postprocess(&SQUARE, &[0.9, f32::INFINITY, 0.9, 0.9], 0.5, 320, 180),
             Err(Rejection::NotFinite)
         );
         // Counter-clockwise (TL, BL, BR, TR) and a bow-tie (TL, TR, BL, BR).
         let ccw = [0.2, 0.25, 0.25, 0.75, 0.78, 0.8, 0.8, 0.22];
-        assert_eq!(postprocess(&ccw, &[1.0; 4], 0.5, 320, 180), Err(Rejection::NotOrdered));
+        assert_eq!(
+            postprocess(&ccw, &[1.0; 4], 0.5, 320, 180),
+            Err(Rejection::NotOrdered)
+        );
         let bowtie = [0.2, 0.25, 0.8, 0.22, 0.25, 0.75, 0.78, 0.8];
-        assert_eq!(postprocess(&bowtie, &[1.0; 4], 0.5, 320, 180), Err(Rejection::NotOrdered));
+        assert_eq!(
+            postprocess(&bowtie, &[1.0; 4], 0.5, 320, 180),
+            Err(Rejection::NotOrdered)
+        );
     }
 
     #[test]

@@ -19,7 +19,9 @@ pub fn root() -> PathBuf {
 }
 
 pub fn model(name: &str) -> PathBuf {
-    root().join("tests/data/models").join(format!("{name}.onnx"))
+    root()
+        .join("tests/data/models")
+        .join(format!("{name}.onnx"))
 }
 
 /// The ONNX Runtime library: ORT_DYLIB_PATH if set, else `scripts/find-ort`.
@@ -78,13 +80,26 @@ pub struct GridReference {
 impl GridReference {
     pub fn load() -> Self {
         let path = root().join("tests/data/models/kp_grid_reference.json");
-        let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
-        let vec1 = |k: &str| -> Vec<f64> { v[k].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect() };
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+        let vec1 = |k: &str| -> Vec<f64> {
+            v[k].as_array()
+                .unwrap()
+                .iter()
+                .map(|x| x.as_f64().unwrap())
+                .collect()
+        };
         let vec2 = |k: &str| -> Vec<Vec<f64>> {
             v[k].as_array()
                 .unwrap()
                 .iter()
-                .map(|r| r.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect())
+                .map(|r| {
+                    r.as_array()
+                        .unwrap()
+                        .iter()
+                        .map(|x| x.as_f64().unwrap())
+                        .collect()
+                })
                 .collect()
         };
         GridReference {
@@ -105,7 +120,9 @@ impl GridReference {
     /// mean over the frame.
     pub fn features(&self, frame: &Frame, pre: &Preprocess) -> Vec<f64> {
         let (fw, fh) = (frame.width as usize, frame.height as usize);
-        assert!(fw % self.width == 0 && fh % self.height == 0 && fw / self.width == fh / self.height);
+        assert!(
+            fw % self.width == 0 && fh % self.height == 0 && fw / self.width == fh / self.height
+        );
         let g = self.grid;
         let (cw, ch) = (fw / g, fh / g);
         let mut f = vec![0.0; 3 * g * g];
@@ -119,7 +136,9 @@ impl GridReference {
                         }
                     }
                     let mean = sum / (cw * ch) as f64;
-                    f[c * g * g + gy * g + gx] = (mean * f64::from(pre.scale) - f64::from(pre.mean[c])) / f64::from(pre.std[c]);
+                    f[c * g * g + gy * g + gx] = (mean * f64::from(pre.scale)
+                        - f64::from(pre.mean[c]))
+                        / f64::from(pre.std[c]);
                 }
             }
         }
@@ -127,12 +146,22 @@ impl GridReference {
     }
 
     pub fn corners(&self, f: &[f64]) -> [f64; 8] {
-        std::array::from_fn(|j| self.b[j] + f.iter().zip(&self.w).map(|(x, row)| x * row[j]).sum::<f64>())
+        std::array::from_fn(|j| {
+            self.b[j]
+                + f.iter()
+                    .zip(&self.w)
+                    .map(|(x, row)| x * row[j])
+                    .sum::<f64>()
+        })
     }
 
     pub fn scores(&self, f: &[f64], bias: &[f64]) -> [f64; 4] {
         std::array::from_fn(|j| {
-            let z = bias[j] + f.iter().zip(&self.ws).map(|(x, row)| x * row[j]).sum::<f64>();
+            let z = bias[j]
+                + f.iter()
+                    .zip(&self.ws)
+                    .map(|(x, row)| x * row[j])
+                    .sum::<f64>();
             1.0 / (1.0 + (-z).exp())
         })
     }
@@ -140,7 +169,7 @@ impl GridReference {
 
 pub fn imagenet() -> Preprocess {
     Preprocess {
-        scale: 0.003_921_568_6,
+        scale: 1.0 / 255.0,
         mean: [0.485, 0.456, 0.406],
         std: [0.229, 0.224, 0.225],
     }

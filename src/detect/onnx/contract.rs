@@ -100,8 +100,17 @@ impl<F: Fn(&str) -> Option<String>> MetadataSource for F {
 
 /// Checks the model's inputs, outputs and metadata; `Err` says what does not
 /// fit the contract (the caller adds the model path).
-pub fn check(inputs: &[Outlet], outputs: &[Outlet], meta: &dyn MetadataSource) -> Result<Contract, String> {
-    let names = |o: &[Outlet]| o.iter().map(|x| x.name().to_string()).collect::<Vec<_>>().join(", ");
+pub fn check(
+    inputs: &[Outlet],
+    outputs: &[Outlet],
+    meta: &dyn MetadataSource,
+) -> Result<Contract, String> {
+    let names = |o: &[Outlet]| {
+        o.iter()
+            .map(|x| x.name().to_string())
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
     let input = match inputs {
         [one] if one.name() == INPUT => one,
         [one] => {
@@ -126,7 +135,10 @@ pub fn check(inputs: &[Outlet], outputs: &[Outlet], meta: &dyn MetadataSource) -
         ));
     }
     if !(dims[0] == 1 || dims[0] == -1) {
-        return Err(format!("input `{INPUT}` has batch {} (shape {dims:?}), the contract needs 1", dims[0]));
+        return Err(format!(
+            "input `{INPUT}` has batch {} (shape {dims:?}), the contract needs 1",
+            dims[0]
+        ));
     }
 
     let meta_layout = match meta.get("ibvsd.layout") {
@@ -134,7 +146,11 @@ pub fn check(inputs: &[Outlet], outputs: &[Outlet], meta: &dyn MetadataSource) -
         Some(v) => match v.trim().to_ascii_uppercase().as_str() {
             "NCHW" => Some(Layout::Nchw),
             "NHWC" => Some(Layout::Nhwc),
-            _ => return Err(format!("metadata ibvsd.layout = {v:?}: expected NCHW or NHWC")),
+            _ => {
+                return Err(format!(
+                    "metadata ibvsd.layout = {v:?}: expected NCHW or NHWC"
+                ));
+            }
         },
     };
     let mut defaulted = Vec::new();
@@ -200,7 +216,9 @@ pub fn check(inputs: &[Outlet], outputs: &[Outlet], meta: &dyn MetadataSource) -
         Some(v) => {
             let s = parse_floats::<3>("ibvsd.std", &v)?;
             if s.iter().any(|x| *x <= 0.0) {
-                return Err(format!("metadata ibvsd.std = {v:?}: every value must be > 0"));
+                return Err(format!(
+                    "metadata ibvsd.std = {v:?}: every value must be > 0"
+                ));
             }
             preprocess.std = s;
         }
@@ -208,7 +226,11 @@ pub fn check(inputs: &[Outlet], outputs: &[Outlet], meta: &dyn MetadataSource) -
     }
     match meta.get("ibvsd.corner_order") {
         Some(v) => {
-            let norm: String = v.chars().filter(|c| !c.is_whitespace()).collect::<String>().to_ascii_uppercase();
+            let norm: String = v
+                .chars()
+                .filter(|c| !c.is_whitespace())
+                .collect::<String>()
+                .to_ascii_uppercase();
             if norm != CORNER_ORDER {
                 return Err(format!(
                     "metadata ibvsd.corner_order = {v:?}: ibvsd accepts only {CORNER_ORDER} (DESIGN.md \"Corners\")"
@@ -233,7 +255,9 @@ fn tensor_dims(t: &ValueType, name: &str) -> Result<Vec<i64>, String> {
     match t {
         ValueType::Tensor { ty, shape, .. } => {
             if *ty != TensorElementType::Float32 {
-                return Err(format!("`{name}` has element type {ty:?}, the contract needs float32"));
+                return Err(format!(
+                    "`{name}` has element type {ty:?}, the contract needs float32"
+                ));
             }
             Ok(shape.iter().copied().collect())
         }
@@ -253,7 +277,9 @@ fn check_output(o: &Outlet, name: &str, n: i64) -> Result<(), String> {
     if ok {
         Ok(())
     } else {
-        Err(format!("output `{name}` has shape {dims:?}, the contract needs [1,{n}]"))
+        Err(format!(
+            "output `{name}` has shape {dims:?}, the contract needs [1,{n}]"
+        ))
     }
 }
 
@@ -285,9 +311,21 @@ mod tests {
     #[test]
     fn parses_floats() {
         assert_eq!(parse_floats::<3>("k", "0.5, 1,2").unwrap(), [0.5, 1.0, 2.0]);
-        assert!(parse_floats::<3>("k", "0.5,1").unwrap_err().contains("expected 3"));
-        assert!(parse_floats::<1>("k", "nan").unwrap_err().contains("not a finite"));
-        assert!(parse_floats::<1>("k", "abc").unwrap_err().contains("\"abc\""));
+        assert!(
+            parse_floats::<3>("k", "0.5,1")
+                .unwrap_err()
+                .contains("expected 3")
+        );
+        assert!(
+            parse_floats::<1>("k", "nan")
+                .unwrap_err()
+                .contains("not a finite")
+        );
+        assert!(
+            parse_floats::<1>("k", "abc")
+                .unwrap_err()
+                .contains("\"abc\"")
+        );
     }
 
     #[test]

@@ -169,7 +169,15 @@ mod tests {
 
     #[test]
     fn weights_sum_to_one() {
-        for (s, d) in [(1280, 320), (640, 320), (333, 320), (320, 320), (160, 320), (100, 7), (7, 100)] {
+        for (s, d) in [
+            (1280, 320),
+            (640, 320),
+            (333, 320),
+            (320, 320),
+            (160, 320),
+            (100, 7),
+            (7, 100),
+        ] {
             sums_to_one(&AxisTaps::new(s, d), d);
         }
     }
@@ -215,7 +223,10 @@ mod tests {
                         Layout::Nchw => i / (32 * 18),
                         Layout::Nhwc => i % 3,
                     };
-                    assert!((v - want[c]).abs() < 1e-4, "{layout:?} {sw}x{sh} [{i}] = {v}");
+                    assert!(
+                        (v - want[c]).abs() < 1e-4,
+                        "{layout:?} {sw}x{sh} [{i}] = {v}"
+                    );
                 }
             }
         }
@@ -229,7 +240,11 @@ mod tests {
         for y in 0..sh {
             for x in 0..sw {
                 let i = 3 * (y * sw + x);
-                if x < sw / 2 { rgb[i] = 255 } else { rgb[i + 2] = 255 }
+                if x < sw / 2 {
+                    rgb[i] = 255
+                } else {
+                    rgb[i + 2] = 255
+                }
             }
         }
         let mut r = Resampler::new(4, 2, Layout::Nhwc, &Preprocess::default());

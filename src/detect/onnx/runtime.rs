@@ -128,7 +128,9 @@ static INIT: Mutex<()> = Mutex::new(());
 
 /// Chooses the library path: `configured`, else `ORT_DYLIB_PATH`, else the
 /// pip wheel in a site-packages folder. Checks only that the file exists.
-pub fn resolve_library(configured: Option<&Path>) -> Result<(PathBuf, LibrarySource), RuntimeError> {
+pub fn resolve_library(
+    configured: Option<&Path>,
+) -> Result<(PathBuf, LibrarySource), RuntimeError> {
     let env = std::env::var_os("ORT_DYLIB_PATH").filter(|v| !v.is_empty());
     let (path, source_name) = match (configured, env) {
         (Some(p), _) => (p.to_path_buf(), LibrarySource::Config),
@@ -222,8 +224,8 @@ pub fn library_version(path: &Path) -> Result<String, String> {
     // the one the operator configured as ONNX Runtime.
     let lib = unsafe { libloading::Library::new(path) }.map_err(|e| e.to_string())?;
     // SAFETY: the symbol has this C signature in every ONNX Runtime release.
-    let get: libloading::Symbol<GetApiBase> =
-        unsafe { lib.get(b"OrtGetApiBase\0") }.map_err(|_| "it does not export OrtGetApiBase (not ONNX Runtime)".to_string())?;
+    let get: libloading::Symbol<GetApiBase> = unsafe { lib.get(b"OrtGetApiBase\0") }
+        .map_err(|_| "it does not export OrtGetApiBase (not ONNX Runtime)".to_string())?;
     // SAFETY: OrtGetApiBase takes no arguments and returns a static struct.
     let base = unsafe { get() };
     if base.is_null() {
@@ -271,7 +273,10 @@ pub fn runtime(configured: Option<&Path>) -> Result<&'static Runtime, RuntimeErr
         reason,
     })?;
     if !version.starts_with(EXPECTED_VERSION_PREFIX) {
-        return Err(RuntimeError::WrongVersion { path, found: version });
+        return Err(RuntimeError::WrongVersion {
+            path,
+            found: version,
+        });
     }
     let builder = ort::init_from(&canonical).map_err(|e| RuntimeError::Unusable {
         path: path.clone(),

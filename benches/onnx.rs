@@ -1,0 +1,78 @@
+//! ONNX detector throughput: inferences per second (criterion's median) of
+//! the tiny grid model (`kp_valid`, mostly runtime overhead) and of a small
+//! real CNN (`kp_cnn`: four stride-2 3x3 convs, 3->16->32->64->64 channels at
+//! 180x320), each at 1 and 2 intra-op threads, on a 320x180 frame (no
+//! resize) and, for the grid model, on a 1280x720 frame (area resize
+//! included). Also the preprocessing alone (1280x720 -> 320x180).
+//!
+//! Needs the onnxruntime wheel (scripts/setup); ORT_DYLIB_PATH overrides.
+
+use std::hint::black_box;
+use std::path::PathBuf;
+
+use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use ibvsd::camera::Frame;
+use ibvsd::detect::onnx::resample::Resampler;
+use ibvsd::detect::onnx::{Layout, OnnxConfig, OnnxDetector, Preprocess};
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn library() -> PathBuf {
+    if let Some(p) = std::env::var_os("ORT_DYLIB_PATH").filter(|p| !p.is_empty()) {
+        return PathBuf::from(p);
+    }
+    let out = std::process::Command::new(root().join("scripts/find-ort"))
+        .output()
+        .expect("run scripts/find-ort");
+    assert!(
+        out.status.success(),
+        "ONNX Runtime not installed: run scripts/setup"
+    );
+    PathBuf::from(String::from_utf8(out.stdout).expect("utf-8 path").trim())
+}
+
+fn frame(w: u32, h: u32) -> Frame {
+    let mut f = Frame::new(w, h);
+    for (i, b) in f.rgb.iter_mut().enumerate() {
+        *b = (i.wrapping_mul(2_654_435_761) >> 13) as u8;
+    }
+    f
+}
+
+fn bench(c: &mut Criterion) {
+    let lib = library();
+    let small = frame(320, 180);
+    let big = frame(1280, 720);
+    let mut g = c.benchmark_group("onnx");
+    g.throughput(Throughput::Elements(1));
+    for model in ["kp_valid", "kp_cnn"] {
+        for threads in [1, 2] {
+            let mut det = OnnxDetector::load(&OnnxConfig {
+                model: root().join(format!("tests/data/models/{model}.onnx")),
+                library: Some(lib.clone()),
+                threads,
+                use_cuda: false,
+            })
+            .expect("load model");
+            g.bench_function(format!("{model}/320x180/threads={threads}"), |b| {
+                b.iter(|| black_box(det.infer_raw(black_box(&small)).expect("infer")))
+            });
+            if model == "kp_valid" {
+                g.bench_function(format!("{model}/1280x720/threads={threads}"), |b| {
+                    b.iter(|| black_box(det.infer_raw(black_box(&big)).expect("infer")))
+                });
+            }
+        }
+    }
+    let mut r = Resampler::new(320, 180, Layout::Nchw, &Preprocess::default());
+    let mut out = vec![0.0f32; r.len()];
+    g.bench_function("preprocess/1280x720->320x180", |b| {
+        b.iter(|| r.run(black_box(&big.rgb), 1280, 720, black_box(&mut out)))
+    });
+    g.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);
