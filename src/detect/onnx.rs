@@ -290,8 +290,10 @@ impl OnnxDetector {
                 .map_err(infer_err)?;
             self.resampler.run(&frame.rgb, w, h, data);
         }
-        let outputs = self.session.run_binding(&self.binding).map_err(infer_err)?;
-        drop(outputs);
+        run_bound(&mut self.session, &self.binding).map_err(|e| DetectError::Inference {
+            detector: NAME.into(),
+            reason: format!("{}: {e}", self.model.display()),
+        })?;
         let mut corners = [0.0f32; 8];
         let (_, c) = self
             .corners
@@ -413,31 +415,48 @@ fn commit(b: &mut SessionBuilder, model: &Path) -> Result<Session, String> {
 /// ones, which is what the fallback wants.
 fn register_cuda(b: &mut SessionBuilder) -> Result<(), String> {
     let api = ort::api();
-    let status = |s: ort::sys::OrtStatusPtr| -> Result<(), String> {
-        if s.0.is_null() {
-            return Ok(());
-        }
-        // SAFETY: a non-null status owns a NUL-terminated message; we read
-        // it, then release the status exactly once.
-        let msg = unsafe {
-            let m = std::ffi::CStr::from_ptr((api.GetErrorMessage)(s.0))
-                .to_string_lossy()
-                .into_owned();
-            (api.ReleaseStatus)(s.0);
-            m
-        };
-        Err(msg)
-    };
     let mut opts: *mut ort::sys::OrtCUDAProviderOptionsV2 = std::ptr::null_mut();
     // SAFETY: out-pointer to a local; on success we own `opts`.
-    status(unsafe { (api.CreateCUDAProviderOptions)(&mut opts) })?;
+    check_status(unsafe { (api.CreateCUDAProviderOptions)(&mut opts) })?;
     // SAFETY: the session options pointer is live (owned by `b`); `opts` is
     // valid until released just below, and ONNX Runtime copies it.
-    let appended =
-        status(unsafe { (api.SessionOptionsAppendExecutionProvider_CUDA_V2)(b.ptr_mut(), opts) });
+    let appended = check_status(unsafe {
+        (api.SessionOptionsAppendExecutionProvider_CUDA_V2)(b.ptr_mut(), opts)
+    });
     // SAFETY: created above, released once.
     unsafe { (api.ReleaseCUDAProviderOptions)(opts) };
     appended
+}
+
+/// `Session::run_binding` through the C API, without building ort's
+/// `SessionOutputs` (a few heap allocations per call): the outputs are
+/// already bound to our preallocated tensors, so there is nothing to return.
+fn run_bound(session: &mut Session, binding: &IoBinding) -> Result<(), String> {
+    let api = ort::api();
+    // SAFETY: both pointers are live for the call (owned by the detector);
+    // null run options mean defaults; `&mut Session` keeps the run exclusive
+    // (ONNX Runtime's RunWithBinding is not thread-safe per binding).
+    check_status(unsafe {
+        (api.RunWithBinding)(session.ptr().cast_mut(), std::ptr::null(), binding.ptr())
+    })
+}
+
+/// `Ok` for a null status, else its message (and the status released).
+fn check_status(s: ort::sys::OrtStatusPtr) -> Result<(), String> {
+    if s.0.is_null() {
+        return Ok(());
+    }
+    let api = ort::api();
+    // SAFETY: a non-null status owns a NUL-terminated message; we copy it,
+    // then release the status exactly once.
+    let msg = unsafe {
+        let m = std::ffi::CStr::from_ptr((api.GetErrorMessage)(s.0))
+            .to_string_lossy()
+            .into_owned();
+        (api.ReleaseStatus)(s.0);
+        m
+    };
+    Err(msg)
 }
 
 #[cfg(test)]
