@@ -6,8 +6,8 @@
 //! contributes by how much of it the output pixel covers, which is what
 //! keeps thin target edges from aliasing at 1280→320 — and an axis that
 //! grows uses bilinear weights between pixel centres. Tables depend only on
-//! the frame size, so they are rebuilt (and may allocate) only when the
-//! camera's resolution changes.
+//! the frame size, so they (and the one-row scratch buffer) are rebuilt, and
+//! may allocate, only when the camera's resolution changes.
 
 use super::contract::{Layout, Preprocess};
 
@@ -87,6 +87,8 @@ pub struct Resampler {
     offset: [f32; 3],
     xs: AxisTaps,
     ys: AxisTaps,
+    /// One vertically filtered source row (3 · source width values).
+    row: Vec<f32>,
 }
 
 impl Resampler {
@@ -101,6 +103,7 @@ impl Resampler {
             offset,
             xs: AxisTaps::default(),
             ys: AxisTaps::default(),
+            row: Vec::new(),
         }
     }
 
@@ -126,22 +129,29 @@ impl Resampler {
         if !self.ys.fits(src_h, self.height) {
             self.ys.rebuild(src_h, self.height);
         }
-        let plane = self.width * self.height;
+        // Two passes: first the vertical taps into one f32 row of source
+        // width (contiguous, so it vectorises), then the horizontal taps of
+        // that row, with the normalisation, into the tensor.
         let stride = 3 * src_w;
+        if self.row.len() != stride {
+            self.row.resize(stride, 0.0);
+        }
+        let plane = self.width * self.height;
         for y in 0..self.height {
-            let ytaps = self.ys.of(y);
+            self.row.fill(0.0);
+            for &(sy, wy) in self.ys.of(y) {
+                let src = &rgb[sy as usize * stride..(sy as usize + 1) * stride];
+                for (acc, &p) in self.row.iter_mut().zip(src) {
+                    *acc += wy * f32::from(p);
+                }
+            }
             for x in 0..self.width {
-                let xtaps = self.xs.of(x);
                 let mut acc = [0.0f32; 3];
-                for &(sy, wy) in ytaps {
-                    let row = &rgb[sy as usize * stride..(sy as usize + 1) * stride];
-                    for &(sx, wx) in xtaps {
-                        let w = wy * wx;
-                        let p = &row[3 * sx as usize..3 * sx as usize + 3];
-                        acc[0] += w * f32::from(p[0]);
-                        acc[1] += w * f32::from(p[1]);
-                        acc[2] += w * f32::from(p[2]);
-                    }
+                for &(sx, wx) in self.xs.of(x) {
+                    let p = &self.row[3 * sx as usize..3 * sx as usize + 3];
+                    acc[0] += wx * p[0];
+                    acc[1] += wx * p[1];
+                    acc[2] += wx * p[2];
                 }
                 let pix = y * self.width + x;
                 for c in 0..3 {
