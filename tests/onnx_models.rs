@@ -290,17 +290,18 @@ fn config_from_detector_section() {
 
 #[test]
 fn cuda_request_falls_back_to_cpu() {
-    // The CPU wheel has no CUDA provider: registration fails, the detector
-    // logs it and runs on the CPU with the same results.
+    // The CPU wheel has no CUDA provider library: registration fails, the
+    // detector logs it and runs on the CPU with the same results.
     let mut cfg = config("kp_valid");
     cfg.use_cuda = true;
     let mut det = OnnxDetector::load(&cfg).unwrap();
-    if !det.uses_cuda() {
-        let frame = random_frame(320, 180, 4);
-        let mut cpu = load("kp_valid");
-        assert_eq!(
-            det.infer_raw(&frame).unwrap(),
-            cpu.infer_raw(&frame).unwrap()
-        );
+    let lib = cfg.library.clone().unwrap();
+    let cuda_provider = lib.with_file_name("libonnxruntime_providers_cuda.so");
+    if !cuda_provider.exists() {
+        assert!(!det.uses_cuda(), "CPU-only wheel cannot give CUDA");
     }
+    let frame = random_frame(320, 180, 4);
+    let mut cpu = load("kp_valid");
+    let (a, b) = (det.infer_raw(&frame).unwrap(), cpu.infer_raw(&frame).unwrap());
+    assert_close(&a.0, &b.0.map(f64::from), 1e-5, "cuda vs cpu corners");
 }
