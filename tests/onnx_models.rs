@@ -302,6 +302,9 @@ fn cuda_request_falls_back_to_cpu() {
     }
     let frame = random_frame(320, 180, 4);
     let mut cpu = load("kp_valid");
-    let (a, b) = (det.infer_raw(&frame).unwrap(), cpu.infer_raw(&frame).unwrap());
+    let (a, b) = (
+        det.infer_raw(&frame).unwrap(),
+        cpu.infer_raw(&frame).unwrap(),
+    );
     assert_close(&a.0, &b.0.map(f64::from), 1e-5, "cuda vs cpu corners");
 }
