@@ -9,6 +9,7 @@
 pub mod camera;
 pub mod clock;
 pub mod config;
+pub mod ctl;
 pub mod detect;
 pub mod experiment;
 pub mod ibvs;
