@@ -33,6 +33,10 @@ enum Command {
     /// Run the paper's IBVS experiment on the kinematic simulator (true
     /// depths, exact features) and print the error decay.
     Experiment(ExperimentArgs),
+    /// Send an operator command to the running daemon over its Unix socket
+    /// and print the reply (JSON). Exit 0 if accepted, 1 if refused or the
+    /// daemon is unreachable, 2 on usage or config errors.
+    Ctl(CtlArgs),
 }
 
 /// Why a subcommand failed, and with which exit code.
@@ -42,6 +46,11 @@ enum Failure {
     Config(ConfigError),
     /// Anything else (exit 1).
     Runtime(anyhow::Error),
+    /// Already reported on stdout/stderr; exit 1 (e.g. the daemon refused
+    /// an operator command).
+    Refused,
+    /// Already reported on stderr; exit 2.
+    Usage,
 }
 
 impl From<ConfigError> for Failure {
@@ -63,6 +72,7 @@ impl Command {
         match self {
             Command::CheckConfig(args) => args.run(),
             Command::Experiment(args) => args.run(),
+            Command::Ctl(args) => args.run(),
         }
     }
 }
@@ -141,6 +151,104 @@ impl ExperimentArgs {
     }
 }
 
+#[derive(Debug, Args)]
+struct CtlArgs {
+    /// The daemon's socket; default: `ctl.socket` of --config, else
+    /// /run/ibvsd/ctl.sock.
+    #[arg(long, value_name = "PATH")]
+    socket: Option<PathBuf>,
+    /// Config file to take `ctl.socket` from.
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// How long to wait for the reply, in seconds.
+    #[arg(long, default_value_t = 3.0, value_name = "SECONDS")]
+    timeout: f64,
+    #[command(subcommand)]
+    verb: CtlVerb,
+}
+
+#[derive(Debug, Subcommand)]
+enum CtlVerb {
+    /// Begin (or resume) servoing.
+    Start,
+    /// Stop servoing (zero velocity, idle).
+    Stop,
+    /// Zero velocity, stay ready to resume.
+    Hold,
+    /// Take the currently seen corners as the desired ones.
+    Teach,
+    /// Print the daemon's state (pretty JSON).
+    Status,
+    /// Set the desired corners: `u1,v1,u2,v2,u3,v3,u4,v4` (pixels).
+    SetDesired {
+        /// Eight finite numbers separated by commas.
+        #[arg(value_parser = parse_corners, allow_hyphen_values = true)]
+        corners: [[f64; 2]; 4],
+    },
+}
+
+/// `u1,v1,...,u4,v4` → four `[u, v]` corners.
+fn parse_corners(s: &str) -> Result<[[f64; 2]; 4], String> {
+    let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+    if parts.len() != 8 {
+        return Err(format!(
+            "expected 8 comma-separated numbers u1,v1,u2,v2,u3,v3,u4,v4, got {}",
+            parts.len()
+        ));
+    }
+    let mut out = [[0.0; 2]; 4];
+    for (k, p) in parts.iter().enumerate() {
+        let x: f64 = p
+            .parse()
+            .map_err(|_| format!("value {} (`{p}`) is not a number", k + 1))?;
+        if !x.is_finite() {
+            return Err(format!("value {} (`{p}`) is not finite", k + 1));
+        }
+        out[k / 2][k % 2] = x;
+    }
+    Ok(out)
+}
+
+impl CtlArgs {
+    fn run(self) -> Outcome {
+        use ibvsd::ctl::{self, Request};
+        let socket = match (self.socket, &self.config) {
+            (Some(s), _) => s,
+            (None, Some(file)) => Config::load(file)?.ctl.socket,
+            (None, None) => ibvsd::config::CtlConfig::default().socket,
+        };
+        if !(self.timeout.is_finite() && self.timeout > 0.0 && self.timeout <= 3600.0) {
+            eprintln!(
+                "error: --timeout must be in (0, 3600] seconds, got {}",
+                self.timeout
+            );
+            return Err(Failure::Usage);
+        }
+        let request = match self.verb {
+            CtlVerb::Start => Request::Start,
+            CtlVerb::Stop => Request::Stop,
+            CtlVerb::Hold => Request::Hold,
+            CtlVerb::Teach => Request::Teach,
+            CtlVerb::Status => Request::Status,
+            CtlVerb::SetDesired { corners } => Request::SetDesired { corners },
+        };
+        let timeout = std::time::Duration::from_secs_f64(self.timeout);
+        let reply = ctl::request(&socket, &request, timeout).map_err(anyhow::Error::from)?;
+        let text = if matches!(request, Request::Status) {
+            serde_json::to_string_pretty(&reply)
+        } else {
+            serde_json::to_string(&reply)
+        }
+        .map_err(anyhow::Error::from)?;
+        println!("{text}");
+        if reply.ok {
+            Ok(())
+        } else {
+            Err(Failure::Refused)
+        }
+    }
+}
+
 /// Logs go to stderr so that stdout stays machine-readable (check-config
 /// prints TOML there).
 fn init_logging(filter: Option<&str>) {
@@ -171,5 +279,7 @@ fn main() -> ExitCode {
             eprintln!("error: {e:#}");
             ExitCode::from(1)
         }
+        Err(Failure::Refused) => ExitCode::from(1),
+        Err(Failure::Usage) => ExitCode::from(2),
     }
 }
