@@ -98,6 +98,14 @@ impl Request {
                 "empty request: expected one JSON object such as {\"cmd\":\"status\"}".into(),
             );
         }
+        // serde would also read a struct from a JSON array (`["start"]`);
+        // only an object is a request.
+        if !text.starts_with('{') {
+            return bad(format!(
+                "invalid request JSON: expected an object such as {{\"cmd\":\"status\"}}, got `{}`",
+                truncate(text, 40)
+            ));
+        }
         let wire: Wire = match serde_json::from_str(text) {
             Ok(w) => w,
             Err(e) => return bad(format!("invalid request JSON: {e}")),
@@ -139,7 +147,15 @@ impl Request {
 #[serde(deny_unknown_fields)]
 struct Wire {
     cmd: String,
+    /// `Some` whenever the key is present, even as `null` (a plain
+    /// `Option` would read `"corners":null` as absent and let
+    /// `{"cmd":"start","corners":null}` through).
+    #[serde(default, deserialize_with = "present")]
     corners: Option<Value>,
+}
+
+fn present<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Option<Value>, D::Error> {
+    Value::deserialize(d).map(Some)
 }
 
 fn parse_corners(v: &Value) -> Result<[[f64; 2]; 4], InvalidRequest> {

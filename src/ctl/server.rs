@@ -223,6 +223,9 @@ impl CtlServer {
 
     fn stop_thread(&mut self) {
         self.stop.store(true, Ordering::Relaxed);
+        // Wake the accept poll at once; if the socket is gone, the poll
+        // timeout notices the flag within 0.2 s anyway.
+        let _ = UnixStream::connect(&self.path);
         if let Some(t) = self.thread.take() {
             let _ = t.join();
         }
@@ -322,6 +325,8 @@ impl Worker {
                 continue;
             }
             match self.listener.accept() {
+                // The wake-up connection from `stop_thread`.
+                Ok(_) if self.stop.load(Ordering::Relaxed) => break,
                 Ok((stream, _)) => self.serve(stream),
                 Err(e) if e.kind() == io::ErrorKind::WouldBlock => {}
                 Err(e) => {
