@@ -163,13 +163,13 @@ impl CtlServer {
         // Mode after bind, so the umask does not matter.
         std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o660))
             .map_err(|e| CtlError::io(&path, "chmod 0660", e))?;
-        if let Some((name, gid)) = &group {
-            if let Err(e) = std::os::unix::fs::chown(&path, None, Some(*gid)) {
-                tracing::warn!(
-                    socket = %path.display(), group = %name, error = %e,
-                    "could not give the socket to ctl.group; group members may be unable to connect"
-                );
-            }
+        if let Some((name, gid)) = &group
+            && let Err(e) = std::os::unix::fs::chown(&path, None, Some(*gid))
+        {
+            tracing::warn!(
+                socket = %path.display(), group = %name, error = %e,
+                "could not give the socket to ctl.group; group members may be unable to connect"
+            );
         }
         let meta = std::fs::symlink_metadata(&path).map_err(|e| CtlError::io(&path, "stat", e))?;
         let identity = (meta.dev(), meta.ino());
@@ -235,10 +235,10 @@ impl CtlServer {
 impl Drop for CtlServer {
     fn drop(&mut self) {
         self.stop_thread();
-        if let Ok(meta) = std::fs::symlink_metadata(&self.path) {
-            if (meta.dev(), meta.ino()) == self.identity {
-                let _ = std::fs::remove_file(&self.path);
-            }
+        if let Ok(meta) = std::fs::symlink_metadata(&self.path)
+            && (meta.dev(), meta.ino()) == self.identity
+        {
+            let _ = std::fs::remove_file(&self.path);
         }
     }
 }
