@@ -13,7 +13,7 @@
 use std::fs::File;
 use std::io::{self, Read, Write};
 use std::os::fd::AsRawFd;
-use std::os::unix::fs::{FileTypeExt, MetadataExt, PermissionsExt};
+use std::os::unix::fs::{FileTypeExt, MetadataExt, OpenOptionsExt, PermissionsExt};
 use std::os::unix::net::{UnixListener, UnixStream};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -215,8 +215,10 @@ impl CtlServer {
         &self.path
     }
 
-    /// Stops the accept thread (within ~0.2 s, or after the connection in
-    /// progress) and removes the socket.
+    /// Stops the accept thread (at once, or after the connection in
+    /// progress: at most `read_timeout + answer_timeout`) and removes the
+    /// socket. Drop the [`CommandQueue`] first so that a command in flight
+    /// is answered "shutting down" instead of waiting out the timeout.
     pub fn shutdown(self) {
         drop(self);
     }
@@ -268,6 +270,7 @@ fn take_lock(path: &Path) -> Result<File, CtlError> {
         .write(true)
         .create(true)
         .truncate(false)
+        .mode(0o600)
         .open(&lock_path)
         .map_err(|e| CtlError::io(&lock_path, "open lock file", e))?;
     // SAFETY: flock on an fd we own; no memory involved.
