@@ -375,6 +375,19 @@ fn reference_valid(v: &serde_json::Value) -> bool {
     }
 }
 
+/// Equal commands, corners within a relative 1e-15: serde_json (without
+/// its `float_roundtrip` feature) may parse a decimal 1 ulp off.
+fn same_command(a: &Request, b: &Request) -> bool {
+    match (a, b) {
+        (Request::SetDesired { corners: x }, Request::SetDesired { corners: y }) => x
+            .iter()
+            .flatten()
+            .zip(y.iter().flatten())
+            .all(|(p, q)| (p - q).abs() <= 1e-15 * p.abs().max(q.abs())),
+        _ => a == b,
+    }
+}
+
 fn json_value() -> impl Strategy<Value = serde_json::Value> {
     use serde_json::{Value, json};
     let leaf = prop_oneof![
@@ -448,7 +461,7 @@ proptest! {
         if let Ok(req) = parsed {
             // And the request re-encodes to the same command.
             let again = Request::parse(req.to_line().as_bytes()).unwrap();
-            prop_assert_eq!(again, req);
+            prop_assert!(same_command(&again, &req), "{:?} re-encoded as {:?}", req, again);
         }
     }
 }
