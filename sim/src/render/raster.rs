@@ -1,0 +1,1026 @@
+//! The renderer: inverse projection of every pixel onto the table plane.
+//!
+//! Per pixel: one precomputed camera ray (distortion already inverted), one
+//! rotation, one ray–plane intersection, then the scene is evaluated at the
+//! hit point (signed distances of a handful of shapes, bilinear texture
+//! lookups). Pixels whose footprint straddles a shape boundary are
+//! supersampled 4 × 4, which anti-aliases edges with 1/16-pixel coverage
+//! resolution while interior pixels cost one sample.
+
+use nalgebra::{Isometry3, Vector3};
+
+use super::apriltag::tag36h11_pattern;
+use super::camera_model::{CameraModel, Intrinsics};
+use super::scene::{
+    DistractorShape, Pattern, SceneParams, TableKind, Target,
+};
+use super::texture::{Texture, fbm, hash64, value_noise};
+use super::truth::{self, GroundTruth};
+use super::{Distortion, RenderError};
+
+// ---------------------------------------------------------------- geometry
+
+/// World → object-local transform on the table plane.
+#[derive(Debug, Clone, Copy)]
+struct Local {
+    cx: f32,
+    cy: f32,
+    c: f32,
+    s: f32,
+}
+
+impl Local {
+    fn new(center: [f64; 2], yaw: f64) -> Self {
+        Self {
+            cx: center[0] as f32,
+            cy: center[1] as f32,
+            c: yaw.cos() as f32,
+            s: yaw.sin() as f32,
+        }
+    }
+    #[inline]
+    fn to_local(&self, x: f32, y: f32) -> (f32, f32) {
+        let (dx, dy) = (x - self.cx, y - self.cy);
+        (self.c * dx + self.s * dy, -self.s * dx + self.c * dy)
+    }
+    fn to_world(&self, lx: f32, ly: f32) -> [f32; 2] {
+        [
+            self.cx + self.c * lx - self.s * ly,
+            self.cy + self.s * lx + self.c * ly,
+        ]
+    }
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Bbox {
+    x0: f32,
+    y0: f32,
+    x1: f32,
+    y1: f32,
+}
+
+impl Bbox {
+    fn around(center: [f32; 2], radius: f32) -> Self {
+        Self {
+            x0: center[0] - radius,
+            y0: center[1] - radius,
+            x1: center[0] + radius,
+            y1: center[1] + radius,
+        }
+    }
+    fn union(self, o: Bbox) -> Bbox {
+        Bbox {
+            x0: self.x0.min(o.x0),
+            y0: self.y0.min(o.y0),
+            x1: self.x1.max(o.x1),
+            y1: self.y1.max(o.y1),
+        }
+    }
+    #[inline]
+    fn contains(&self, x: f32, y: f32, m: f32) -> bool {
+        x > self.x0 - m && x < self.x1 + m && y > self.y0 - m && y < self.y1 + m
+    }
+}
+
+#[inline]
+fn sd_round_rect(lx: f32, ly: f32, hx: f32, hy: f32, r: f32) -> f32 {
+    let qx = lx.abs() - (hx - r);
+    let qy = ly.abs() - (hy - r);
+    let (ox, oy) = (qx.max(0.0), qy.max(0.0));
+    (ox * ox + oy * oy).sqrt() + qx.max(qy).min(0.0) - r
+}
+
+#[inline]
+fn dist_segment(px: f32, py: f32, a: [f32; 2], b: [f32; 2]) -> f32 {
+    let (bx, by) = (b[0] - a[0], b[1] - a[1]);
+    let (qx, qy) = (px - a[0], py - a[1]);
+    let t = ((qx * bx + qy * by) / (bx * bx + by * by).max(1e-12)).clamp(0.0, 1.0);
+    let (dx, dy) = (qx - t * bx, qy - t * by);
+    (dx * dx + dy * dy).sqrt()
+}
+
+#[inline]
+fn smoothstep(e0: f32, e1: f32, x: f32) -> f32 {
+    let t = ((x - e0) / (e1 - e0)).clamp(0.0, 1.0);
+    t * t * (3.0 - 2.0 * t)
+}
+
+#[inline]
+fn mix(a: [f32; 3], b: [f32; 3], t: f32) -> [f32; 3] {
+    [
+        a[0] + (b[0] - a[0]) * t,
+        a[1] + (b[1] - a[1]) * t,
+        a[2] + (b[2] - a[2]) * t,
+    ]
+}
+
+#[inline]
+fn scale3(a: [f32; 3], s: f32) -> [f32; 3] {
+    [a[0] * s, a[1] * s, a[2] * s]
+}
+
+// ----------------------------------------------------------------- objects
+
+#[derive(Debug, Clone, Copy)]
+enum Shape {
+    RoundRect { hx: f32, hy: f32, r: f32 },
+    Disc { r: f32 },
+    Capsule { h: f32, r: f32 },
+}
+
+#[derive(Debug, Clone)]
+struct Obj {
+    frame: Local,
+    shape: Shape,
+    bbox: Bbox,
+    color: [f32; 3],
+    color2: [f32; 3],
+    pattern: Pattern,
+    seed: u64,
+}
+
+impl Obj {
+    #[inline]
+    fn sd(&self, lx: f32, ly: f32) -> f32 {
+        match self.shape {
+            Shape::RoundRect { hx, hy, r } => sd_round_rect(lx, ly, hx, hy, r),
+            Shape::Disc { r } => (lx * lx + ly * ly).sqrt() - r,
+            Shape::Capsule { h, r } => {
+                let qx = (lx.abs() - h).max(0.0);
+                (qx * qx + ly * ly).sqrt() - r
+            }
+        }
+    }
+
+    fn albedo(&self, lx: f32, ly: f32, detail: &Texture) -> [f32; 3] {
+        let n = detail.sample_wrap(lx * 4000.0 + 31.0, ly * 4000.0 + 17.0)[0];
+        let base = match self.pattern {
+            Pattern::Solid => self.color,
+            Pattern::Stripes => {
+                let s = (lx / 0.004).rem_euclid(2.0);
+                mix(self.color, self.color2, smoothstep(0.9, 1.1, s) - smoothstep(1.9, 2.0, s))
+            }
+            Pattern::Print => {
+                let row = (ly / 0.0035).floor();
+                let fr = ly / 0.0035 - row;
+                let word = value_noise(lx / 0.004, row * 3.1, self.seed);
+                let ink = (fr > 0.3 && fr < 0.7 && word > 0.45) as u8 as f32;
+                mix(self.color, self.color2, ink * 0.85)
+            }
+        };
+        let shade = match self.shape {
+            // A pen is a cylinder: darker towards its sides, a highlight on top.
+            Shape::Capsule { r, .. } => {
+                let t = (ly / r).clamp(-1.0, 1.0);
+                let c = (1.0 - t * t).sqrt();
+                0.45 + 0.55 * c + 0.35 * (-(t - 0.3) * (t - 0.3) / 0.02).exp()
+            }
+            Shape::Disc { r } => {
+                let d = (lx * lx + ly * ly).sqrt() / r;
+                1.0 - 0.15 * smoothstep(0.85, 1.0, d)
+            }
+            Shape::RoundRect { .. } => 1.0,
+        };
+        scale3(base, shade * (0.94 + 0.12 * n))
+    }
+}
+
+#[derive(Debug, Clone)]
+struct BagGeom {
+    frame: Local,
+    hl: f32,
+    hw: f32,
+    r: f32,
+    tex: Texture,
+    texel_per_m: f32,
+    bbox: Bbox,
+    /// Contact-shadow offset in the bag frame (shadow falls away from the light).
+    ao_shift: [f32; 2],
+    string: Vec<[f32; 2]>,
+    string_bbox: Bbox,
+    string_color: [f32; 3],
+    tag: Option<(Obj, [f32; 3])>,
+}
+
+#[derive(Debug, Clone)]
+struct TagsGeom {
+    sheet: Local,
+    half: [f32; 2],
+    bbox: Bbox,
+    centers: [[f32; 2]; 4],
+    patterns: [[[bool; 10]; 10]; 4],
+    cell: f32,
+    paper: [f32; 3],
+}
+
+#[derive(Debug, Clone)]
+enum TargetGeom {
+    Bag(Box<BagGeom>),
+    Tags(Box<TagsGeom>),
+}
+
+#[derive(Debug, Clone, Copy)]
+struct ShadowGeom {
+    a: [f32; 2],
+    b: [f32; 2],
+    half_width: f32,
+    penumbra: f32,
+    strength: f32,
+    bbox: Bbox,
+}
+
+/// A scene compiled for rendering: textures generated, shapes prepared.
+/// Build once per scene (milliseconds), render many frames from it.
+#[derive(Debug, Clone)]
+pub struct Scene {
+    params: SceneParams,
+    /// Mip levels of the table texture (full, 1/2, 1/4 resolution).
+    table: Vec<Texture>,
+    table_texel_per_m: f32,
+    table_origin: [f32; 2],
+    detail: Texture,
+    detail_gain: f32,
+    target: TargetGeom,
+    above: Vec<Obj>,
+    below: Vec<Obj>,
+    shadow: Option<ShadowGeom>,
+    ambient: f32,
+    directional: f32,
+    hotspot: [f32; 2],
+    hotspot_inv_r2: f32,
+    hotspot_gain: f32,
+    gain: [f32; 3],
+}
+
+fn white_balance(k: f32) -> [f32; 3] {
+    // Light colour by temperature, relative to the camera's fixed 5500 K
+    // white point; half the tint survives (the camera's auto white balance
+    // removes the rest), luminance kept.
+    const T: [(f32, [f32; 3]); 6] = [
+        (2700.0, [1.0, 0.66, 0.34]),
+        (3500.0, [1.0, 0.76, 0.52]),
+        (4500.0, [1.0, 0.87, 0.73]),
+        (5500.0, [1.0, 0.94, 0.86]),
+        (6500.0, [1.0, 0.98, 0.98]),
+        (7500.0, [0.93, 0.95, 1.0]),
+    ];
+    let k = k.clamp(2700.0, 7500.0);
+    let i = T.iter().position(|e| e.0 >= k).unwrap_or(5).max(1);
+    let (k0, c0) = T[i - 1];
+    let (k1, c1) = T[i];
+    let c = mix(c0, c1, (k - k0) / (k1 - k0));
+    let w = T[3].1;
+    let ratio = [c[0] / w[0], c[1] / w[1], c[2] / w[2]];
+    let tint = ratio.map(|r| 1.0 + (r - 1.0) * 0.5);
+    let lum = 0.3 * tint[0] + 0.59 * tint[1] + 0.11 * tint[2];
+    tint.map(|t| t / lum)
+}
+
+fn table_texture(p: &SceneParams) -> (Texture, f32) {
+    // A power of two (wrapping by mask): 0.78 mm texels over a 0.4 m tile.
+    const N: usize = 512;
+    const TILE: f32 = 0.40;
+    let t = &p.table;
+    let k = N as f32 / TILE;
+    let (s, c) = (t.angle.sin() as f32, t.angle.cos() as f32);
+    let sc = t.feature_scale as f32;
+    let seed = hash64(p.seed ^ 0x7AB1E);
+    let (a, b) = (t.color_a, t.color_b);
+    let rough = t.roughness;
+    let tex = Texture::generate(N, N, |tx, ty| {
+        let (x, y) = (tx / k, ty / k);
+        let (u, v) = (c * x + s * y, -s * x + c * y);
+        let low = fbm(x * 12.0, y * 12.0, 3, seed ^ 1);
+        let rgb = match t.kind {
+            TableKind::Wood => {
+                let warp = fbm(u * 6.0, v * 25.0, 3, seed ^ 2);
+                let g = v / sc + 4.0 * warp + 0.6 * (u * 3.0).sin();
+                let ring = (0.5 + 0.5 * (g * std::f32::consts::TAU).sin()).powi(3);
+                let pores = value_noise(u * 150.0, v * 2500.0, seed ^ 3);
+                let streak = smoothstep(0.55, 0.9, pores);
+                let base = mix(a, b, 0.65 * ring + 0.35 * streak);
+                scale3(base, 0.88 + 0.24 * low)
+            }
+            TableKind::Laminate => {
+                let sp = value_noise(x / sc, y / sc, seed ^ 4);
+                let sp2 = value_noise(x / (sc * 0.6), y / (sc * 0.6), seed ^ 5);
+                let m = smoothstep(0.72, 0.85, sp) * 0.8 + smoothstep(0.8, 0.9, sp2) * 0.4;
+                scale3(mix(a, b, m.min(1.0)), 0.95 + 0.1 * low)
+            }
+            TableKind::Cloth => {
+                let (fu, fv) = (u / sc, v / sc);
+                let (iu, iv) = (fu.floor(), fv.floor());
+                let over = ((iu + iv) as i64).rem_euclid(2) == 0;
+                let (tu, tv) = (fu - iu, fv - iv);
+                let prof = if over {
+                    (tv * std::f32::consts::PI).sin()
+                } else {
+                    (tu * std::f32::consts::PI).sin()
+                };
+                let thread = value_noise(if over { iu * 7.3 } else { iv * 5.1 }, 0.5, seed ^ 6);
+                let col = mix(a, b, if over { 0.25 } else { 0.6 } + 0.2 * thread);
+                scale3(col, (0.55 + 0.45 * prof.sqrt()) * (0.9 + 0.2 * low))
+            }
+            TableKind::Plain => {
+                let blot = fbm(x / sc, y / sc, 4, seed ^ 7);
+                scale3(mix(a, b, blot), 0.93 + 0.14 * low)
+            }
+        };
+        [rgb[0], rgb[1], rgb[2], 0.0]
+    });
+    let _ = rough;
+    (tex, k)
+}
+
+fn detail_texture(seed: u64) -> Texture {
+    // Fine grain at 0.125 mm: keeps close-up, high-resolution views from
+    // looking like a blurred photo of a texture.
+    Texture::generate(128, 128, |x, y| {
+        let n = 0.6 * value_noise(x * 0.5, y * 0.5, seed) + 0.4 * value_noise(x, y, seed ^ 9);
+        [n, 0.0, 0.0, 0.0]
+    })
+}
+
+fn bag_texture(p: &super::scene::BagParams, seed: u64) -> (Texture, f32) {
+    const K: f32 = 4000.0; // texels per metre: 0.25 mm
+    let (hl, hw) = (p.length as f32 / 2.0, p.width as f32 / 2.0);
+    let (w, h) = (((2.0 * hl) * K).ceil() as usize, ((2.0 * hw) * K).ceil() as usize);
+    let seal = p.seal_width as f32;
+    let (paper, tea) = (p.paper, p.tea);
+    let mut rng = hash64(seed ^ 0xBA6);
+    let mut next = || {
+        rng = hash64(rng);
+        (rng >> 40) as f32 / (1u64 << 24) as f32
+    };
+    let a1 = next() * 3.14;
+    let a2 = a1 + 1.0 + next();
+    let label = p.label.map(|ink| {
+        let lw = (hl - seal) * (0.5 + 0.3 * next());
+        let lh = (hw - seal) * (0.35 + 0.3 * next());
+        let cx = (next() - 0.5) * (2.0 * (hl - seal) - 2.0 * lw).max(0.0);
+        let cy = (next() - 0.5) * (2.0 * (hw - seal) - 2.0 * lh).max(0.0);
+        (ink, [cx, cy], [lw, lh])
+    });
+    let tex = Texture::generate(w, h, |tx, ty| {
+        let mx = tx / K - hl;
+        let my = hw - ty / K;
+        let e = (hl - mx.abs()).min(hw - my.abs());
+        // Fibres: two families of stretched noise at different angles.
+        let (c1, s1) = (a1.cos(), a1.sin());
+        let (c2, s2) = (a2.cos(), a2.sin());
+        let f1 = value_noise((c1 * mx + s1 * my) * 900.0, (-s1 * mx + c1 * my) * 9000.0, seed ^ 11);
+        let f2 = value_noise((c2 * mx + s2 * my) * 700.0, (-s2 * mx + c2 * my) * 7000.0, seed ^ 12);
+        let cloud = fbm(mx * 250.0, my * 250.0, 3, seed ^ 13);
+        let mut col = scale3(paper, 0.9 + 0.07 * f1 + 0.05 * f2 + 0.06 * cloud);
+        let trans;
+        if e < seal {
+            // Crimped seal: fine ridges across the border, single thin layer.
+            let along = if hl - mx.abs() < hw - my.abs() { my } else { mx };
+            let ridge = 0.5 + 0.5 * (along * std::f32::consts::TAU / 0.0009).sin();
+            col = scale3(col, 0.93 + 0.08 * ridge);
+            trans = 0.14;
+        } else {
+            let inner = e - seal;
+            // Tea leaves showing through: mottled and granular.
+            let m = fbm(mx * 320.0, my * 320.0, 4, seed ^ 14);
+            let g = value_noise(mx * 2200.0, my * 2200.0, seed ^ 15);
+            let vis = p.tea_amount * smoothstep(0.3, 0.75, 0.65 * m + 0.45 * g) * smoothstep(0.0, 0.004, inner);
+            col = mix(col, tea, vis);
+            // Pillow: brighter in the middle, a groove along the seal line.
+            let (nx, ny) = (mx / hl, my / hw);
+            let bulge = 0.93 + 0.1 * (1.0 - (nx * nx * nx * nx + ny * ny * ny * ny).min(1.0));
+            let groove = 1.0 - 0.12 * (-(inner / 0.0008) * (inner / 0.0008)).exp();
+            col = scale3(col, bulge * groove);
+            if let Some((ink, c, hsz)) = label {
+                let d = sd_round_rect(mx - c[0], my - c[1], hsz[0], hsz[1], 0.001);
+                if d < 0.0 {
+                    let row = ((my - c[1]) / 0.0025).floor();
+                    let fr = (my - c[1]) / 0.0025 - row;
+                    let word = value_noise((mx - c[0]) / 0.003, row * 2.7, seed ^ 16);
+                    let text = (fr > 0.35 && fr < 0.75 && word > 0.5 && d < -0.002) as u8 as f32;
+                    let inked = mix(ink, paper, text * 0.8);
+                    col = mix(col, [col[0] * inked[0] * 1.2, col[1] * inked[1] * 1.2, col[2] * inked[2] * 1.2], 0.85);
+                }
+            }
+            trans = 0.04;
+        }
+        [col[0], col[1], col[2], trans]
+    });
+    (tex, K)
+}
+
+impl Scene {
+    /// Compile `params` (generates textures).
+    pub fn new(params: &SceneParams) -> Result<Self, RenderError> {
+        let bad = |field: &'static str, value: f64| RenderError::InvalidScene { field, value };
+        let (table0, table_texel_per_m) = table_texture(params);
+        let table1 = table0.half();
+        let table2 = table1.half();
+        let table = vec![table0, table1, table2];
+        let seed = params.seed;
+        let target = match &params.target {
+            Target::TeaBag(b) => {
+                for (f, v) in [("bag.length", b.length), ("bag.width", b.width)] {
+                    if !(v > 0.005 && v < 1.0) {
+                        return Err(bad(f, v));
+                    }
+                }
+                if !(b.corner_radius >= 0.0 && b.corner_radius < b.width.min(b.length) / 2.0) {
+                    return Err(bad("bag.corner_radius", b.corner_radius));
+                }
+                let frame = Local::new(b.center, b.yaw);
+                let (hl, hw) = (b.length as f32 / 2.0, b.width as f32 / 2.0);
+                let (tex, texel_per_m) = bag_texture(b, seed);
+                let center = [b.center[0] as f32, b.center[1] as f32];
+                let bbox = Bbox::around(center, (hl * hl + hw * hw).sqrt() + 0.004);
+                let az = params.lighting.azimuth as f32 - b.yaw as f32;
+                let ao_shift = [-az.cos() * 0.0015, -az.sin() * 0.0015];
+                let (mut string, mut string_bbox, mut tag) = (Vec::new(), bbox, None);
+                if let Some(t) = &b.tag {
+                    let start = [hl - 0.003, 0.0];
+                    let end = [
+                        t.offset[0] as f32 - (t.size[1] as f32 / 2.0) * (t.yaw as f32).cos(),
+                        t.offset[1] as f32 - (t.size[1] as f32 / 2.0) * (t.yaw as f32).sin(),
+                    ];
+                    let bow = t.string_bow as f32;
+                    for k in 0..=12 {
+                        let s = k as f32 / 12.0;
+                        let lx = start[0] + (end[0] - start[0]) * s;
+                        let ly = start[1] + (end[1] - start[1]) * s + bow * (s * std::f32::consts::PI).sin();
+                        string.push(frame.to_world(lx, ly));
+                    }
+                    for p in &string {
+                        string_bbox = string_bbox.union(Bbox::around(*p, 0.002));
+                    }
+                    let tc = frame.to_world(t.offset[0] as f32, t.offset[1] as f32);
+                    let tyaw = b.yaw + t.yaw;
+                    let (hx, hy) = (t.size[1] as f32 / 2.0, t.size[0] as f32 / 2.0);
+                    let obj = Obj {
+                        frame: Local::new([f64::from(tc[0]), f64::from(tc[1])], tyaw),
+                        shape: Shape::RoundRect { hx, hy, r: 0.0008 },
+                        bbox: Bbox::around(tc, (hx * hx + hy * hy).sqrt() + 0.001),
+                        color: t.color,
+                        color2: t.ink,
+                        pattern: Pattern::Print,
+                        seed: seed ^ 0x7A6,
+                    };
+                    string_bbox = string_bbox.union(obj.bbox);
+                    tag = Some((obj, t.ink));
+                }
+                TargetGeom::Bag(Box::new(BagGeom {
+                    frame,
+                    hl,
+                    hw,
+                    r: b.corner_radius as f32,
+                    tex,
+                    texel_per_m,
+                    bbox,
+                    ao_shift,
+                    string,
+                    string_bbox,
+                    string_color: scale3(b.paper, 0.95),
+                    tag,
+                }))
+            }
+            Target::AprilTags(t) => {
+                if !(t.tag_size > 0.005 && t.spacing > t.tag_size * 1.25) {
+                    return Err(bad("apriltags.spacing", t.spacing));
+                }
+                let mut patterns = [[[false; 10]; 10]; 4];
+                for (k, id) in t.ids.iter().enumerate() {
+                    patterns[k] = tag36h11_pattern(*id).ok_or(bad("apriltags.ids", f64::from(*id)))?;
+                }
+                let h = (t.spacing / 2.0) as f32;
+                let cell = t.tag_size as f32 / 8.0;
+                let half = [h + 7.0 * cell, h + 7.0 * cell];
+                let sheet = Local::new(t.center, t.yaw);
+                let center = [t.center[0] as f32, t.center[1] as f32];
+                TargetGeom::Tags(Box::new(TagsGeom {
+                    sheet,
+                    half,
+                    bbox: Bbox::around(center, half[0] * std::f32::consts::SQRT_2 + 0.002),
+                    centers: [[-h, -h], [h, -h], [h, h], [-h, h]],
+                    patterns,
+                    cell,
+                    paper: [0.82, 0.82, 0.8],
+                }))
+            }
+        };
+        let mut above = Vec::new();
+        let mut below = Vec::new();
+        for (i, d) in params.distractors.iter().enumerate() {
+            let (shape, radius) = match d.shape {
+                DistractorShape::Rect { half, radius } => (
+                    Shape::RoundRect {
+                        hx: half[0] as f32,
+                        hy: half[1] as f32,
+                        r: (radius as f32).min(half[0].min(half[1]) as f32),
+                    },
+                    half[0].hypot(half[1]) as f32,
+                ),
+                DistractorShape::Disc { radius } => (Shape::Disc { r: radius as f32 }, radius as f32),
+                DistractorShape::Pen { half_length, radius } => (
+                    Shape::Capsule {
+                        h: half_length as f32,
+                        r: radius as f32,
+                    },
+                    (half_length + radius) as f32,
+                ),
+            };
+            let obj = Obj {
+                frame: Local::new(d.center, d.yaw),
+                shape,
+                bbox: Bbox::around([d.center[0] as f32, d.center[1] as f32], radius + 0.001),
+                color: d.color,
+                color2: d.color2,
+                pattern: d.pattern,
+                seed: hash64(seed ^ i as u64),
+            };
+            if d.above_target { above.push(obj) } else { below.push(obj) }
+        }
+        let shadow = params.shadow.as_ref().map(|s| {
+            let a = [s.a[0] as f32, s.a[1] as f32];
+            let b = [s.b[0] as f32, s.b[1] as f32];
+            let r = (s.half_width + s.penumbra) as f32;
+            ShadowGeom {
+                a,
+                b,
+                half_width: s.half_width as f32,
+                penumbra: s.penumbra.max(1e-4) as f32,
+                strength: s.strength.clamp(0.0, 1.0),
+                bbox: Bbox::around(a, r).union(Bbox::around(b, r)),
+            }
+        });
+        let l = &params.lighting;
+        let wb = white_balance(l.color_temp_k);
+        let gain = wb.map(|w| w * l.exposure.max(0.0));
+        Ok(Self {
+            params: params.clone(),
+            table,
+            table_texel_per_m,
+            table_origin: match &params.target {
+                Target::TeaBag(b) => [b.center[0] as f32 + 0.2, b.center[1] as f32 + 0.2],
+                Target::AprilTags(t) => [t.center[0] as f32 + 0.2, t.center[1] as f32 + 0.2],
+            },
+            detail: detail_texture(hash64(seed ^ 0xDE7A)),
+            detail_gain: 0.05 + 0.15 * params.table.roughness,
+            target,
+            above,
+            below,
+            shadow,
+            ambient: l.ambient.max(0.0),
+            directional: l.directional.max(0.0),
+            hotspot: [l.hotspot[0] as f32, l.hotspot[1] as f32],
+            hotspot_inv_r2: 1.0 / (l.hotspot_radius.max(1e-3) as f32).powi(2),
+            hotspot_gain: l.hotspot_gain.max(0.0),
+            gain,
+        })
+    }
+
+    /// The parameters this scene was built from.
+    pub fn params(&self) -> &SceneParams {
+        &self.params
+    }
+
+    /// Table albedo; `fp` is the pixel footprint (m) and picks the mip
+    /// level (no texture shimmer in distant views, and less memory traffic).
+    #[inline]
+    fn table_albedo(&self, x: f32, y: f32, fp: f32) -> [f32; 3] {
+        let k = self.table_texel_per_m;
+        let texels = fp * k;
+        let level = if texels < 1.5 || fp == 0.0 {
+            0
+        } else if texels < 3.0 {
+            1
+        } else {
+            2
+        };
+        let ks = k / (1 << level) as f32;
+        let t = self.table[level]
+            .sample_wrap((x + self.table_origin[0]) * ks, (y + self.table_origin[1]) * ks);
+        // Fine grain only where a pixel is small enough to see it.
+        if fp < 0.0006 {
+            let d = self.detail.sample_wrap(x * 8000.0, y * 8000.0)[0];
+            scale3([t[0], t[1], t[2]], 1.0 + self.detail_gain * (d - 0.5))
+        } else {
+            [t[0], t[1], t[2]]
+        }
+    }
+
+    /// Irradiance × camera gain at a table point.
+    #[inline]
+    fn light(&self, x: f32, y: f32) -> [f32; 3] {
+        let mut dir = self.directional;
+        if let Some(s) = &self.shadow {
+            if s.bbox.contains(x, y, 0.0) {
+                let sd = dist_segment(x, y, s.a, s.b) - s.half_width;
+                dir *= 1.0 - s.strength * smoothstep(s.penumbra, -s.penumbra, sd);
+            }
+        }
+        let (dx, dy) = (x - self.hotspot[0], y - self.hotspot[1]);
+        let hot = 1.0 + self.hotspot_gain * (-(dx * dx + dy * dy) * self.hotspot_inv_r2).exp();
+        let e = (self.ambient + dir) * hot;
+        [self.gain[0] * e, self.gain[1] * e, self.gain[2] * e]
+    }
+
+    /// Linear colour at table point (x, y) and the distance to the nearest
+    /// shape boundary there (for the anti-aliasing decision).
+    /// Like `sample` but with shape bounding boxes tested exactly (`fp`
+    /// only chooses texture detail): used for the sub-samples.
+    #[inline]
+    fn sample_at(&self, x: f32, y: f32, fp: f32) -> ([f32; 3], f32) {
+        self.sample(x, y, fp)
+    }
+
+    #[inline]
+    fn sample(&self, x: f32, y: f32, fp: f32) -> ([f32; 3], f32) {
+        let (alb, near) = self.albedo(x, y, fp);
+        let l = self.light(x, y);
+        ([alb[0] * l[0], alb[1] * l[1], alb[2] * l[2]], near)
+    }
+
+    #[inline]
+    fn albedo(&self, x: f32, y: f32, fp: f32) -> ([f32; 3], f32) {
+        let mut near = f32::INFINITY;
+        for o in &self.above {
+            if o.bbox.contains(x, y, fp) {
+                let (lx, ly) = o.frame.to_local(x, y);
+                let sd = o.sd(lx, ly);
+                near = near.min(sd.abs());
+                if sd < 0.0 {
+                    return (o.albedo(lx, ly, &self.detail), near);
+                }
+            }
+        }
+        let mut ao = 1.0;
+        match &self.target {
+            TargetGeom::Bag(b) => {
+                if b.bbox.contains(x, y, fp) {
+                    let (lx, ly) = b.frame.to_local(x, y);
+                    let sd = sd_round_rect(lx, ly, b.hl, b.hw, b.r);
+                    near = near.min(sd.abs());
+                    if sd < 0.0 {
+                        let t = b.tex.sample_clamp(
+                            (lx + b.hl) * b.texel_per_m,
+                            (b.hw - ly) * b.texel_per_m,
+                        );
+                        let tab = self.table_albedo(x, y, fp);
+                        let tr = t[3];
+                        let col = [
+                            t[0] * (1.0 - tr) + tab[0] * tr,
+                            t[1] * (1.0 - tr) + tab[1] * tr,
+                            t[2] * (1.0 - tr) + tab[2] * tr,
+                        ];
+                        return (col, near);
+                    }
+                    // Contact shadow of the bag's thickness on the table.
+                    let sds = sd_round_rect(lx - b.ao_shift[0], ly - b.ao_shift[1], b.hl, b.hw, b.r);
+                    ao = 1.0 - 0.45 * (-sds.max(0.0) / 0.0012).exp() * (0.5 + 0.5 * smoothstep(0.0, 0.0006, sd));
+                }
+                if b.string_bbox.contains(x, y, fp) {
+                    if let Some((tag, _)) = &b.tag {
+                        if tag.bbox.contains(x, y, fp) {
+                            let (lx, ly) = tag.frame.to_local(x, y);
+                            let sd = tag.sd(lx, ly);
+                            near = near.min(sd.abs());
+                            if sd < 0.0 {
+                                let mut c = tag.albedo(lx, ly, &self.detail);
+                                if let Shape::RoundRect { hx, .. } = tag.shape {
+                                    // A printed band across the far end of the tag.
+                                    if lx > hx * 0.25 {
+                                        c = mix(c, scale3(tag.color2, 0.9), 0.9);
+                                    }
+                                }
+                                return (c, near);
+                            }
+                        }
+                    }
+                    let mut d = f32::INFINITY;
+                    for w in b.string.windows(2) {
+                        d = d.min(dist_segment(x, y, w[0], w[1]));
+                    }
+                    let sd = d - 0.0003;
+                    near = near.min(sd.abs());
+                    if sd < 0.0 {
+                        return (b.string_color, near);
+                    }
+                }
+            }
+            TargetGeom::Tags(t) => {
+                if t.bbox.contains(x, y, fp) {
+                    let (lx, ly) = t.sheet.to_local(x, y);
+                    let sd = sd_round_rect(lx, ly, t.half[0], t.half[1], 0.0005);
+                    near = near.min(sd.abs());
+                    if sd < 0.0 {
+                        let mut white = true;
+                        let h5 = 5.0 * t.cell;
+                        for (k, c) in t.centers.iter().enumerate() {
+                            let (dx, dy) = (lx - c[0], ly - c[1]);
+                            if dx.abs() < h5 + fp && dy.abs() < h5 + fp {
+                                // Inside (or next to) a tag: cell edges need anti-aliasing.
+                                near = 0.0;
+                                if dx.abs() < h5 && dy.abs() < h5 {
+                                    let col = ((dx + h5) / t.cell) as usize;
+                                    let row = ((h5 - dy) / t.cell) as usize;
+                                    white = t.patterns[k][row.min(9)][col.min(9)];
+                                }
+                            }
+                        }
+                        let n = self.detail.sample_wrap(x * 6000.0, y * 6000.0)[0];
+                        let paper = scale3(t.paper, 0.97 + 0.06 * n);
+                        return (if white { paper } else { scale3(paper, 0.06) }, near);
+                    }
+                }
+            }
+        }
+        for o in &self.below {
+            if o.bbox.contains(x, y, fp) {
+                let (lx, ly) = o.frame.to_local(x, y);
+                let sd = o.sd(lx, ly);
+                near = near.min(sd.abs());
+                if sd < 0.0 {
+                    return (scale3(o.albedo(lx, ly, &self.detail), ao), near);
+                }
+            }
+        }
+        (scale3(self.table_albedo(x, y, fp), ao), near)
+    }
+
+    /// The four ground-truth points in the world with their tag ids.
+    fn truth_points(&self) -> ([[f64; 3]; 4], Option<[u32; 4]>) {
+        match &self.params.target {
+            Target::TeaBag(b) => (b.corners_world(), None),
+            Target::AprilTags(t) => (t.centers_world(), Some(t.ids)),
+        }
+    }
+
+    /// Whether a distractor lying on top of the target covers (x, y).
+    fn covered(&self, x: f64, y: f64) -> bool {
+        self.above.iter().any(|o| {
+            let (lx, ly) = o.frame.to_local(x as f32, y as f32);
+            o.sd(lx, ly) < 0.0
+        })
+    }
+}
+
+// ---------------------------------------------------------------- renderer
+
+/// Camera motion during the exposure, for motion blur.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Motion {
+    /// Camera twist in the camera frame: (vx, vy, vz) m/s, (ωx, ωy, ωz) rad/s.
+    pub twist: [f64; 6],
+    /// Exposure time (s); the image integrates poses over
+    /// [−exposure/2, +exposure/2] around the given pose.
+    pub exposure_s: f64,
+}
+
+/// Per-frame options.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct FrameOptions {
+    /// Frame counter: seeds the sensor noise so consecutive frames differ
+    /// while any frame stays reproducible.
+    pub frame_index: u64,
+    /// Motion blur, if any.
+    pub motion: Option<Motion>,
+}
+
+/// Renders scenes for one camera. Holds the precomputed pixel rays and the
+/// scratch buffers, so rendering allocates nothing per frame.
+#[derive(Debug, Clone)]
+pub struct Renderer {
+    model: CameraModel,
+    /// Ray (x, y) through each pixel centre and the pixel's normalised
+    /// squared radius (for vignetting).
+    centers: Vec<[f32; 3]>,
+    /// Rays through pixel corners, (W+1) × (H+1), for supersampling.
+    corners: Vec<[f32; 2]>,
+    /// World footprint per unit distance of one pixel, with a safety factor.
+    pix: f32,
+    acc: Vec<[f32; 3]>,
+    lut: Vec<u8>,
+}
+
+const LUT_N: usize = 4096;
+
+fn srgb_lut() -> Vec<u8> {
+    (0..LUT_N)
+        .map(|i| {
+            let l = i as f64 / (LUT_N - 1) as f64;
+            let s = if l <= 0.003_130_8 {
+                12.92 * l
+            } else {
+                1.055 * l.powf(1.0 / 2.4) - 0.055
+            };
+            (s * 255.0).round().clamp(0.0, 255.0) as u8
+        })
+        .collect()
+}
+
+impl Renderer {
+    /// Precompute the rays of `intrinsics` with `distortion` (zero for a
+    /// pinhole).
+    pub fn new(intrinsics: Intrinsics, distortion: Distortion) -> Result<Self, RenderError> {
+        if !intrinsics.is_valid() {
+            return Err(RenderError::InvalidIntrinsics(intrinsics));
+        }
+        let model = CameraModel {
+            intrinsics,
+            distortion,
+        };
+        let (w, h) = (intrinsics.width as usize, intrinsics.height as usize);
+        let rmax2 = ((w * w + h * h) as f64) / 4.0;
+        let mut centers = Vec::with_capacity(w * h);
+        for j in 0..h {
+            for i in 0..w {
+                let (u, v) = (i as f64 + 0.5, j as f64 + 0.5);
+                let r = model.pixel_ray(u, v);
+                let r2 = ((u - intrinsics.u0).powi(2) + (v - intrinsics.v0).powi(2)) / rmax2;
+                centers.push([r.x as f32, r.y as f32, r2 as f32]);
+            }
+        }
+        let mut corners = Vec::with_capacity((w + 1) * (h + 1));
+        for j in 0..=h {
+            for i in 0..=w {
+                let r = model.pixel_ray(i as f64, j as f64);
+                corners.push([r.x as f32, r.y as f32]);
+            }
+        }
+        let stretch = if distortion.is_zero() { 1.0 } else { 1.5 };
+        let pix = (stretch / intrinsics.fx.min(intrinsics.fy)) as f32;
+        Ok(Self {
+            model,
+            centers,
+            corners,
+            pix,
+            acc: vec![[0.0; 3]; w * h],
+            lut: srgb_lut(),
+        })
+    }
+
+    /// The camera model.
+    pub fn model(&self) -> &CameraModel {
+        &self.model
+    }
+
+    /// Intrinsics (image size included).
+    pub fn intrinsics(&self) -> &Intrinsics {
+        &self.model.intrinsics
+    }
+
+    /// Ground truth for `scene` seen from `pose` (camera in the world),
+    /// without rendering.
+    pub fn ground_truth(&self, scene: &Scene, pose: &Isometry3<f64>) -> GroundTruth {
+        let (world, ids) = scene.truth_points();
+        truth::compute(&self.model, pose, world, ids, |i| {
+            ids.is_none() && scene.covered(world[i][0], world[i][1])
+        })
+    }
+
+    /// Render `scene` from `pose` (camera frame in the world: z forward,
+    /// x right, y down) into `out`, tightly packed RGB8 of W × H. Returns
+    /// the ground truth (at the mid-exposure pose).
+    pub fn render(
+        &mut self,
+        scene: &Scene,
+        pose: &Isometry3<f64>,
+        opts: &FrameOptions,
+        out: &mut [u8],
+    ) -> Result<GroundTruth, RenderError> {
+        let k = self.model.intrinsics;
+        let n = k.width as usize * k.height as usize;
+        if out.len() != 3 * n {
+            return Err(RenderError::BufferSize {
+                expected: 3 * n,
+                got: out.len(),
+            });
+        }
+        let sensor = &scene.params.sensor;
+        let vig = scene.params.lighting.vignetting;
+        let noise_seed = hash64(scene.params.seed ^ hash64(opts.frame_index ^ 0x5E45));
+        let lut = &self.lut;
+        let finish = |idx: usize, rgb: [f32; 3], r2: f32, px: &mut [u8]| {
+            let v = (1.0 - vig * r2).max(0.0);
+            let h1 = hash64(noise_seed ^ idx as u64);
+            let h2 = hash64(h1);
+            let u = |h: u64, s: u32| ((h >> s) & 0xFFFF) as f32 * (1.0 / 65536.0);
+            let tri = [
+                u(h1, 0) + u(h1, 16) - 1.0,
+                u(h1, 32) + u(h1, 48) - 1.0,
+                u(h2, 0) + u(h2, 16) - 1.0,
+            ];
+            for c in 0..3 {
+                let s = (rgb[c] * v).max(0.0);
+                let sigma = sensor.read_noise + sensor.shot_noise * s.sqrt();
+                let val = s + sigma * 2.449 * tri[c];
+                px[c] = lut[((val.clamp(0.0, 1.0)) * (LUT_N - 1) as f32) as usize];
+            }
+        };
+        match opts.motion {
+            None => {
+                let centers = &self.centers;
+                render_pass(&self.centers, &self.corners, self.pix, k, scene, pose, |idx, rgb| {
+                    finish(idx, rgb, centers[idx][2], &mut out[3 * idx..3 * idx + 3]);
+                });
+            }
+            Some(m) => {
+                const STEPS: usize = 8;
+                self.acc.iter_mut().for_each(|a| *a = [0.0; 3]);
+                let w = 1.0 / STEPS as f32;
+                for s in 0..STEPS {
+                    let tau = ((s as f64 + 0.5) / STEPS as f64 - 0.5) * m.exposure_s;
+                    let t = &m.twist;
+                    let delta = Isometry3::new(
+                        Vector3::new(t[0], t[1], t[2]) * tau,
+                        Vector3::new(t[3], t[4], t[5]) * tau,
+                    );
+                    let p = pose * delta;
+                    let acc = &mut self.acc;
+                    render_pass(&self.centers, &self.corners, self.pix, k, scene, &p, |idx, rgb| {
+                        let a = &mut acc[idx];
+                        a[0] += rgb[0] * w;
+                        a[1] += rgb[1] * w;
+                        a[2] += rgb[2] * w;
+                    });
+                }
+                for idx in 0..n {
+                    finish(idx, self.acc[idx], self.centers[idx][2], &mut out[3 * idx..3 * idx + 3]);
+                }
+            }
+        }
+        if let Some(q) = sensor.jpeg_quality {
+            super::jpeg::quantise(out, k.width as usize, k.height as usize, q);
+        }
+        Ok(self.ground_truth(scene, pose))
+    }
+}
+
+/// One pass over all pixels from one pose; `emit(pixel_index, linear_rgb)`.
+#[allow(clippy::too_many_arguments)]
+fn render_pass(
+    centers: &[[f32; 3]],
+    corners: &[[f32; 2]],
+    pix: f32,
+    k: Intrinsics,
+    scene: &Scene,
+    pose: &Isometry3<f64>,
+    mut emit: impl FnMut(usize, [f32; 3]),
+) {
+    let (w, h) = (k.width as usize, k.height as usize);
+    let r = pose.rotation.to_rotation_matrix();
+    let m = r.matrix();
+    let rm: [[f32; 3]; 3] = std::array::from_fn(|i| std::array::from_fn(|j| m[(i, j)] as f32));
+    let t = pose.translation.vector;
+    let (cx, cy, cz) = (t.x as f32, t.y as f32, t.z as f32);
+    let background = [0.05f32, 0.05, 0.06];
+    // Intersection of the camera ray (x, y, 1) with the table.
+    let hit = |x: f32, y: f32| -> Option<(f32, f32, f32, f32)> {
+        let dx = rm[0][0] * x + rm[0][1] * y + rm[0][2];
+        let dy = rm[1][0] * x + rm[1][1] * y + rm[1][2];
+        let dz = rm[2][0] * x + rm[2][1] * y + rm[2][2];
+        if dz >= -1e-6 || cz <= 0.0 {
+            return None;
+        }
+        let s = -cz / dz;
+        Some((cx + s * dx, cy + s * dy, s, dz))
+    };
+    const SUB: [f32; 4] = [0.125, 0.375, 0.625, 0.875];
+    for j in 0..h {
+        for i in 0..w {
+            let idx = j * w + i;
+            let c = centers[idx];
+            let Some((x, y, s, dz)) = hit(c[0], c[1]) else {
+                emit(idx, background);
+                continue;
+            };
+            let len2 = c[0] * c[0] + c[1] * c[1] + 1.0;
+            let fp = s * pix * len2 / -dz;
+            let (rgb, near) = scene.sample(x, y, fp);
+            if near >= fp {
+                emit(idx, rgb);
+                continue;
+            }
+            // Near an edge: 4 × 4 supersampling with rays interpolated
+            // between the pixel's corner rays.
+            let c00 = corners[j * (w + 1) + i];
+            let c10 = corners[j * (w + 1) + i + 1];
+            let c01 = corners[(j + 1) * (w + 1) + i];
+            let c11 = corners[(j + 1) * (w + 1) + i + 1];
+            let mut sum = [0.0f32; 3];
+            for b in SUB {
+                for a in SUB {
+                    let rx = (c00[0] * (1.0 - a) + c10[0] * a) * (1.0 - b) + (c01[0] * (1.0 - a) + c11[0] * a) * b;
+                    let ry = (c00[1] * (1.0 - a) + c10[1] * a) * (1.0 - b) + (c01[1] * (1.0 - a) + c11[1] * a) * b;
+                    let col = match hit(rx, ry) {
+                        Some((x, y, _, _)) => scene.sample_at(x, y, fp * 0.25).0,
+                        None => background,
+                    };
+                    sum[0] += col[0];
+                    sum[1] += col[1];
+                    sum[2] += col[2];
+                }
+            }
+            emit(idx, scale3(sum, 1.0 / 16.0));
+        }
+    }
+}
