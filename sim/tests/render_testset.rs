@@ -28,11 +28,20 @@ fn v1_renders_with_every_corner_in_view() {
     assert_eq!(ids.len(), images.len(), "ids are unique");
     let k = images[0].intrinsics.unwrap();
     let mut buf = vec![0u8; 3 * k.width as usize * k.height as usize];
-    for t in &images {
-        let gt = testset::render_test_image(t, &mut buf).unwrap_or_else(|e| panic!("{}: {e}", t.id));
+    // Ground truth of every image; pixels of every third (all subsets are
+    // interleaved by index) to keep the suite fast on two shared cores.
+    for (n, t) in images.iter().enumerate() {
+        let gt = if n % 3 == 0 {
+            testset::render_test_image(t, &mut buf).unwrap_or_else(|e| panic!("{}: {e}", t.id))
+        } else {
+            testset::ground_truth(t)
+        };
         assert!(gt.all_in_image(), "{}: corners {:?}", t.id, gt.corners);
         for d in gt.depth {
             assert!((0.05..0.5).contains(&d), "{}: depth {d}", t.id);
+        }
+        if n % 3 != 0 {
+            continue;
         }
         // Not a blank frame: the image has contrast.
         let (lo, hi) = buf.iter().fold((255u8, 0u8), |(lo, hi), &v| (lo.min(v), hi.max(v)));

@@ -231,6 +231,20 @@ pub fn render_test_image(t: &TestImage, buf: &mut [u8]) -> Result<GroundTruth, R
     r.render(&scene, &t.pose(), &t.frame_options(), buf)
 }
 
+/// Ground truth of a test image without rendering (visibility ignores
+/// occlusion by distractors: use [`render_test_image`] for that).
+pub fn ground_truth(t: &TestImage) -> GroundTruth {
+    let k = t.intrinsics.unwrap_or_else(Intrinsics::zed_mini_320x180);
+    let p = SceneParams::random(t.seed, &subset_ranges(&t.subset));
+    super::truth::compute(
+        &super::CameraModel::pinhole(k),
+        &t.pose(),
+        p.bag().map(|b| b.corners_world()).unwrap_or_default(),
+        None,
+        |_| false,
+    )
+}
+
 /// Build the v1 spec: 70 images per subset at 320 × 180, camera 0.12–0.35 m
 /// from the bag, tilts up to 25° (35–55° for `steep_view`), facing away
 /// from the robot base like the OMX wrist, every corner ≥ 4 px inside.
