@@ -28,7 +28,11 @@ fn stepped_clock_stamps_and_ground_truth() {
         clock.advance(Duration::from_millis(5));
         cam.grab(&mut f).unwrap();
         assert_eq!(f.seq, i);
-        assert_eq!(f.stamp, clock.now(), "exposure stamp = clock time at render");
+        assert_eq!(
+            f.stamp,
+            clock.now(),
+            "exposure stamp = clock time at render"
+        );
         assert_eq!((f.width, f.height, f.rgb.len()), (320, 180, 320 * 180 * 3));
         let t = truth.lock().unwrap().unwrap();
         assert_eq!(t.seq, i);
@@ -55,7 +59,10 @@ fn missing_pose_is_a_bad_frame() {
     )
     .unwrap();
     let mut f = Frame::default();
-    assert!(matches!(cam.grab(&mut f), Err(CameraError::BadFrame { .. })));
+    assert!(matches!(
+        cam.grab(&mut f),
+        Err(CameraError::BadFrame { .. })
+    ));
     ok.store(true, Ordering::Relaxed);
     cam.grab(&mut f).unwrap();
 }
@@ -67,7 +74,8 @@ fn real_clock_paces_frames_at_the_frame_rate() {
         fps: 50.0,
         ..SimCameraConfig::default()
     };
-    let mut cam = SimCamera::new(cfg, Box::new(move || Some(pose)), Arc::new(MonotonicClock)).unwrap();
+    let mut cam =
+        SimCamera::new(cfg, Box::new(move || Some(pose)), Arc::new(MonotonicClock)).unwrap();
     let mut f = Frame::default();
     let mut stamps = Vec::new();
     for _ in 0..4 {
@@ -76,7 +84,11 @@ fn real_clock_paces_frames_at_the_frame_rate() {
     }
     // Lower bounds only (a late wake-up can only make gaps longer).
     for w in stamps.windows(2) {
-        assert!(w[1] - w[0] >= Duration::from_millis(19), "frames {:?} apart", w[1] - w[0]);
+        assert!(
+            w[1] - w[0] >= Duration::from_millis(19),
+            "frames {:?} apart",
+            w[1] - w[0]
+        );
     }
 }
 
@@ -103,7 +115,13 @@ fn moving_camera_blurs() {
         cfg,
         Box::new(move || {
             let s = *t2.lock().unwrap();
-            Some(look_at_pose([0.27 + s, 0.0, 0.0], 0.2, 0.0, 3.14, 0.0))
+            Some(look_at_pose(
+                [0.27 + s, 0.0, 0.0],
+                0.2,
+                0.0,
+                std::f64::consts::PI,
+                0.0,
+            ))
         }),
         Arc::new(clock.clone()),
     )
@@ -123,10 +141,14 @@ fn moving_camera_blurs() {
         for y in 1..180 {
             for x in 1..320 {
                 let g = |xx: usize, yy: usize| i64::from(f.rgb[3 * (yy * 320 + xx) + 1]);
-                s += (g(x, y) - g(x - 1, y)).unsigned_abs() + (g(x, y) - g(x, y - 1)).unsigned_abs();
+                s +=
+                    (g(x, y) - g(x - 1, y)).unsigned_abs() + (g(x, y) - g(x, y - 1)).unsigned_abs();
             }
         }
         s
     };
-    assert!(sharp(&moving) < sharp(&still), "moving frame is not blurrier");
+    assert!(
+        sharp(&moving) < sharp(&still),
+        "moving frame is not blurrier"
+    );
 }

@@ -30,12 +30,52 @@ fn contact_sheet() {
         for y in 0..h {
             for x in 0..w {
                 let p = &buf[3 * (y * w + x)..3 * (y * w + x) + 3];
-                sheet.put_pixel((ox + x) as u32, (oy + y) as u32, image::Rgb([p[0], p[1], p[2]]));
+                sheet.put_pixel(
+                    (ox + x) as u32,
+                    (oy + y) as u32,
+                    image::Rgb([p[0], p[1], p[2]]),
+                );
             }
         }
     }
     let out = root.join("../docs/contact_sheet.png");
     std::fs::create_dir_all(out.parent().unwrap()).unwrap();
-    sheet.save(&out).expect("write png");
+    // Sensor noise compresses poorly: to keep the committed PNG under 1 MB
+    // the sheet (only the sheet) is stored at 5 bits per channel, which the
+    // noise hides; best compression does the rest.
+    for v in sheet.iter_mut() {
+        *v = (*v & 0xF8) | 0x04;
+    }
+    let file = std::fs::File::create(&out).expect("create png");
+    let enc = image::codecs::png::PngEncoder::new_with_quality(
+        std::io::BufWriter::new(file),
+        image::codecs::png::CompressionType::Best,
+        image::codecs::png::FilterType::Adaptive,
+    );
+    image::ImageEncoder::write_image(
+        enc,
+        sheet.as_raw(),
+        sheet.width(),
+        sheet.height(),
+        image::ExtendedColorType::Rgb8,
+    )
+    .expect("write png");
+    eprintln!("wrote {}", out.display());
+}
+
+/// A 640 × 360 close-up of the default scene written to the temp dir, for
+/// looking at the paper, seal and tea at higher resolution.
+#[test]
+#[ignore = "tool: writes a close-up PNG to the temp dir"]
+fn closeup() {
+    use ibvs_sim::render::*;
+    let k = Intrinsics::zed_mini_720p().scaled(0.5);
+    let mut p = SceneParams::random(12, &Ranges::default());
+    p.bag_mut().unwrap().center = [0.27, 0.0];
+    let (buf, _) =
+        render_once(&p, k, &look_at_pose([0.27, 0.0, 0.0], 0.13, 0.3, 3.0, 0.2)).unwrap();
+    let img = image::RgbImage::from_raw(k.width, k.height, buf).unwrap();
+    let out = std::env::temp_dir().join("ibvs_closeup.png");
+    img.save(&out).unwrap();
     eprintln!("wrote {}", out.display());
 }

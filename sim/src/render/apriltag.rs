@@ -24,11 +24,10 @@ const BIT_Y: [u8; 36] = [
 pub fn tag36h11_pattern(id: u32) -> Option<[[bool; 10]; 10]> {
     let code = *TAG36H11_CODES.get(id as usize)?;
     let mut cells = [[false; 10]; 10];
-    for i in 0..10 {
-        cells[0][i] = true;
-        cells[9][i] = true;
-        cells[i][0] = true;
-        cells[i][9] = true;
+    for (r, row) in cells.iter_mut().enumerate() {
+        for (c, v) in row.iter_mut().enumerate() {
+            *v = r == 0 || r == 9 || c == 0 || c == 9;
+        }
     }
     for i in 0..36 {
         if code & (1u64 << (35 - i)) != 0 {
@@ -56,9 +55,8 @@ mod tests {
     fn border_rings_and_bit_count() {
         for id in 0..4 {
             let p = tag36h11_pattern(id).unwrap();
-            for i in 1..9 {
-                assert!(!p[1][i] && !p[8][i] && !p[i][1] && !p[i][8], "black ring");
-            }
+            let black_ring = (1..9).all(|i| !p[1][i] && !p[8][i] && !p[i][1] && !p[i][8]);
+            assert!(black_ring, "black ring");
             let white: u32 = (2..8)
                 .map(|r| (2..8).filter(|&c| p[r][c]).count() as u32)
                 .sum();

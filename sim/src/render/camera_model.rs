@@ -150,7 +150,7 @@ impl CameraModel {
     /// Project a camera-frame point to continuous pixel coordinates; `None`
     /// when it is not in front of the camera.
     pub fn project(&self, p: &Vector3<f64>) -> Option<[f64; 2]> {
-        if !(p.z > 1e-9) {
+        if p.z.is_nan() || p.z <= 1e-9 {
             return None;
         }
         let (xd, yd) = self.distortion.distort(p.x / p.z, p.y / p.z);

@@ -11,10 +11,8 @@ use nalgebra::{Isometry3, Vector3};
 
 use super::apriltag::tag36h11_pattern;
 use super::camera_model::{CameraModel, Intrinsics};
-use super::scene::{
-    DistractorShape, Pattern, SceneParams, TableKind, Target,
-};
-use super::texture::{Texture, fbm, hash64, value_noise};
+use super::scene::{DistractorShape, Pattern, SceneParams, TableKind, Target};
+use super::texture::{Texture, fbm, fbm_p, hash64, value_noise, value_noise_p};
 use super::truth::{self, GroundTruth};
 use super::{Distortion, RenderError};
 
@@ -39,11 +37,11 @@ impl Local {
         }
     }
     #[inline]
-    fn to_local(&self, x: f32, y: f32) -> (f32, f32) {
+    fn to_local(self, x: f32, y: f32) -> (f32, f32) {
         let (dx, dy) = (x - self.cx, y - self.cy);
         (self.c * dx + self.s * dy, -self.s * dx + self.c * dy)
     }
-    fn to_world(&self, lx: f32, ly: f32) -> [f32; 2] {
+    fn to_world(self, lx: f32, ly: f32) -> [f32; 2] {
         [
             self.cx + self.c * lx - self.s * ly,
             self.cy + self.s * lx + self.c * ly,
@@ -121,6 +119,9 @@ fn scale3(a: [f32; 3], s: f32) -> [f32; 3] {
 
 // ----------------------------------------------------------------- objects
 
+/// How far (m) the soft contact shadow of a flat object reaches on the table.
+const AO_REACH: f32 = 0.005;
+
 #[derive(Debug, Clone, Copy)]
 enum Shape {
     RoundRect { hx: f32, hy: f32, r: f32 },
@@ -158,7 +159,11 @@ impl Obj {
             Pattern::Solid => self.color,
             Pattern::Stripes => {
                 let s = (lx / 0.004).rem_euclid(2.0);
-                mix(self.color, self.color2, smoothstep(0.9, 1.1, s) - smoothstep(1.9, 2.0, s))
+                mix(
+                    self.color,
+                    self.color2,
+                    smoothstep(0.9, 1.1, s) - smoothstep(1.9, 2.0, s),
+                )
             }
             Pattern::Print => {
                 let row = (ly / 0.0035).floor();
@@ -238,6 +243,8 @@ pub struct Scene {
     table: Vec<Texture>,
     table_texel_per_m: f32,
     table_origin: [f32; 2],
+    /// cos, sin of the grain angle.
+    table_rot: [f32; 2],
     detail: Texture,
     detail_gain: f32,
     target: TargetGeom,
@@ -278,37 +285,42 @@ fn white_balance(k: f32) -> [f32; 3] {
 
 fn table_texture(p: &SceneParams) -> (Texture, f32) {
     // A power of two (wrapping by mask): 0.78 mm texels over a 0.4 m tile.
+    // Every pattern is periodic over the tile (integer cell counts), so the
+    // texture repeats without a seam; the grain angle is applied at lookup.
     const N: usize = 512;
     const TILE: f32 = 0.40;
     let t = &p.table;
     let k = N as f32 / TILE;
-    let (s, c) = (t.angle.sin() as f32, t.angle.cos() as f32);
-    let sc = t.feature_scale as f32;
+    let cells = |scale: f64| ((f64::from(TILE) / scale.max(1e-4)).round() as i32).max(1);
+    let n = cells(t.feature_scale);
     let seed = hash64(p.seed ^ 0x7AB1E);
     let (a, b) = (t.color_a, t.color_b);
-    let rough = t.roughness;
+    let tau = std::f32::consts::TAU;
     let tex = Texture::generate(N, N, |tx, ty| {
-        let (x, y) = (tx / k, ty / k);
-        let (u, v) = (c * x + s * y, -s * x + c * y);
-        let low = fbm(x * 12.0, y * 12.0, 3, seed ^ 1);
+        // Tile coordinates in [0, 1); grain runs along X.
+        let (x, y) = (tx / N as f32, ty / N as f32);
+        let low = fbm_p(x, y, 5, 5, 3, seed ^ 1);
         let rgb = match t.kind {
             TableKind::Wood => {
-                let warp = fbm(u * 6.0, v * 25.0, 3, seed ^ 2);
-                let g = v / sc + 4.0 * warp + 0.6 * (u * 3.0).sin();
-                let ring = (0.5 + 0.5 * (g * std::f32::consts::TAU).sin()).powi(3);
-                let pores = value_noise(u * 150.0, v * 2500.0, seed ^ 3);
-                let streak = smoothstep(0.55, 0.9, pores);
-                let base = mix(a, b, 0.65 * ring + 0.35 * streak);
+                // Growth rings: long, gently wandering lines along the grain,
+                // with fine dark pore streaks.
+                let warp = fbm_p(x, y, 1, 6, 3, seed ^ 2);
+                let g = y * n as f32 + 1.5 * warp + 0.3 * (x * tau).sin();
+                let ring = (0.5 + 0.5 * (g * tau).sin()).powi(4);
+                let pores = value_noise_p(x * 40.0, y * 900.0, seed ^ 3, 40, 900);
+                let streak = smoothstep(0.6, 0.95, pores);
+                let base = mix(a, b, (0.55 * ring + 0.5 * streak).min(1.0));
                 scale3(base, 0.88 + 0.24 * low)
             }
             TableKind::Laminate => {
-                let sp = value_noise(x / sc, y / sc, seed ^ 4);
-                let sp2 = value_noise(x / (sc * 0.6), y / (sc * 0.6), seed ^ 5);
-                let m = smoothstep(0.72, 0.85, sp) * 0.8 + smoothstep(0.8, 0.9, sp2) * 0.4;
+                let sp = value_noise_p(x * n as f32, y * n as f32, seed ^ 4, n, n);
+                let n2 = (n as f32 / 0.6) as i32;
+                let sp2 = value_noise_p(x * n2 as f32, y * n2 as f32, seed ^ 5, n2, n2);
+                let m = smoothstep(0.74, 0.86, sp) * 0.45 + smoothstep(0.8, 0.9, sp2) * 0.3;
                 scale3(mix(a, b, m.min(1.0)), 0.95 + 0.1 * low)
             }
             TableKind::Cloth => {
-                let (fu, fv) = (u / sc, v / sc);
+                let (fu, fv) = (x * n as f32, y * n as f32);
                 let (iu, iv) = (fu.floor(), fv.floor());
                 let over = ((iu + iv) as i64).rem_euclid(2) == 0;
                 let (tu, tv) = (fu - iu, fv - iv);
@@ -317,18 +329,21 @@ fn table_texture(p: &SceneParams) -> (Texture, f32) {
                 } else {
                     (tu * std::f32::consts::PI).sin()
                 };
-                let thread = value_noise(if over { iu * 7.3 } else { iv * 5.1 }, 0.5, seed ^ 6);
+                let thread = if over {
+                    value_noise_p(iu, 0.5, seed ^ 6, n, 1)
+                } else {
+                    value_noise_p(iv, 0.5, seed ^ 8, n, 1)
+                };
                 let col = mix(a, b, if over { 0.25 } else { 0.6 } + 0.2 * thread);
                 scale3(col, (0.55 + 0.45 * prof.sqrt()) * (0.9 + 0.2 * low))
             }
             TableKind::Plain => {
-                let blot = fbm(x / sc, y / sc, 4, seed ^ 7);
+                let blot = fbm_p(x, y, n, n, 4, seed ^ 7);
                 scale3(mix(a, b, blot), 0.93 + 0.14 * low)
             }
         };
         [rgb[0], rgb[1], rgb[2], 0.0]
     });
-    let _ = rough;
     (tex, k)
 }
 
@@ -344,7 +359,10 @@ fn detail_texture(seed: u64) -> Texture {
 fn bag_texture(p: &super::scene::BagParams, seed: u64) -> (Texture, f32) {
     const K: f32 = 4000.0; // texels per metre: 0.25 mm
     let (hl, hw) = (p.length as f32 / 2.0, p.width as f32 / 2.0);
-    let (w, h) = (((2.0 * hl) * K).ceil() as usize, ((2.0 * hw) * K).ceil() as usize);
+    let (w, h) = (
+        ((2.0 * hl) * K).ceil() as usize,
+        ((2.0 * hw) * K).ceil() as usize,
+    );
     let seal = p.seal_width as f32;
     let (paper, tea) = (p.paper, p.tea);
     let mut rng = hash64(seed ^ 0xBA6);
@@ -352,7 +370,7 @@ fn bag_texture(p: &super::scene::BagParams, seed: u64) -> (Texture, f32) {
         rng = hash64(rng);
         (rng >> 40) as f32 / (1u64 << 24) as f32
     };
-    let a1 = next() * 3.14;
+    let a1 = next() * std::f32::consts::PI;
     let a2 = a1 + 1.0 + next();
     let label = p.label.map(|ink| {
         let lw = (hl - seal) * (0.5 + 0.3 * next());
@@ -368,24 +386,44 @@ fn bag_texture(p: &super::scene::BagParams, seed: u64) -> (Texture, f32) {
         // Fibres: two families of stretched noise at different angles.
         let (c1, s1) = (a1.cos(), a1.sin());
         let (c2, s2) = (a2.cos(), a2.sin());
-        let f1 = value_noise((c1 * mx + s1 * my) * 900.0, (-s1 * mx + c1 * my) * 9000.0, seed ^ 11);
-        let f2 = value_noise((c2 * mx + s2 * my) * 700.0, (-s2 * mx + c2 * my) * 7000.0, seed ^ 12);
+        let f1 = value_noise(
+            (c1 * mx + s1 * my) * 900.0,
+            (-s1 * mx + c1 * my) * 9000.0,
+            seed ^ 11,
+        );
+        let f2 = value_noise(
+            (c2 * mx + s2 * my) * 700.0,
+            (-s2 * mx + c2 * my) * 7000.0,
+            seed ^ 12,
+        );
         let cloud = fbm(mx * 250.0, my * 250.0, 3, seed ^ 13);
         let mut col = scale3(paper, 0.9 + 0.07 * f1 + 0.05 * f2 + 0.06 * cloud);
         let trans;
         if e < seal {
             // Crimped seal: fine ridges across the border, single thin layer.
-            let along = if hl - mx.abs() < hw - my.abs() { my } else { mx };
+            let along = if hl - mx.abs() < hw - my.abs() {
+                my
+            } else {
+                mx
+            };
             let ridge = 0.5 + 0.5 * (along * std::f32::consts::TAU / 0.0009).sin();
             col = scale3(col, 0.93 + 0.08 * ridge);
             trans = 0.14;
         } else {
             let inner = e - seal;
             // Tea leaves showing through: mottled and granular.
-            let m = fbm(mx * 320.0, my * 320.0, 4, seed ^ 14);
-            let g = value_noise(mx * 2200.0, my * 2200.0, seed ^ 15);
-            let vis = p.tea_amount * smoothstep(0.3, 0.75, 0.65 * m + 0.45 * g) * smoothstep(0.0, 0.004, inner);
-            col = mix(col, tea, vis);
+            // Tea leaves showing through: clumps (low frequency) made of
+            // granules (high frequency), densest towards the middle where
+            // the leaves settle.
+            let m = fbm(mx * 180.0, my * 180.0, 4, seed ^ 14);
+            let g = value_noise(mx * 2600.0, my * 2600.0, seed ^ 15);
+            let g2 = value_noise(mx * 1100.0, my * 1100.0, seed ^ 17);
+            let fill = smoothstep(0.0, 0.006, inner);
+            let dens = p.tea_amount * fill * (0.55 + 0.45 * smoothstep(0.25, 0.7, m));
+            let grain = smoothstep(0.35, 0.8, 0.5 * g + 0.5 * g2);
+            let vis = (dens * (0.45 + 0.75 * grain)).min(0.9);
+            let leaf = mix(tea, scale3(tea, 0.55), g2);
+            col = mix(col, leaf, vis);
             // Pillow: brighter in the middle, a groove along the seal line.
             let (nx, ny) = (mx / hl, my / hw);
             let bulge = 0.93 + 0.1 * (1.0 - (nx * nx * nx * nx + ny * ny * ny * ny).min(1.0));
@@ -399,7 +437,15 @@ fn bag_texture(p: &super::scene::BagParams, seed: u64) -> (Texture, f32) {
                     let word = value_noise((mx - c[0]) / 0.003, row * 2.7, seed ^ 16);
                     let text = (fr > 0.35 && fr < 0.75 && word > 0.5 && d < -0.002) as u8 as f32;
                     let inked = mix(ink, paper, text * 0.8);
-                    col = mix(col, [col[0] * inked[0] * 1.2, col[1] * inked[1] * 1.2, col[2] * inked[2] * 1.2], 0.85);
+                    col = mix(
+                        col,
+                        [
+                            col[0] * inked[0] * 1.2,
+                            col[1] * inked[1] * 1.2,
+                            col[2] * inked[2] * 1.2,
+                        ],
+                        0.85,
+                    );
                 }
             }
             trans = 0.04;
@@ -446,7 +492,9 @@ impl Scene {
                     for k in 0..=12 {
                         let s = k as f32 / 12.0;
                         let lx = start[0] + (end[0] - start[0]) * s;
-                        let ly = start[1] + (end[1] - start[1]) * s + bow * (s * std::f32::consts::PI).sin();
+                        let ly = start[1]
+                            + (end[1] - start[1]) * s
+                            + bow * (s * std::f32::consts::PI).sin();
                         string.push(frame.to_world(lx, ly));
                     }
                     for p in &string {
@@ -488,7 +536,8 @@ impl Scene {
                 }
                 let mut patterns = [[[false; 10]; 10]; 4];
                 for (k, id) in t.ids.iter().enumerate() {
-                    patterns[k] = tag36h11_pattern(*id).ok_or(bad("apriltags.ids", f64::from(*id)))?;
+                    patterns[k] =
+                        tag36h11_pattern(*id).ok_or(bad("apriltags.ids", f64::from(*id)))?;
                 }
                 let h = (t.spacing / 2.0) as f32;
                 let cell = t.tag_size as f32 / 8.0;
@@ -518,8 +567,13 @@ impl Scene {
                     },
                     half[0].hypot(half[1]) as f32,
                 ),
-                DistractorShape::Disc { radius } => (Shape::Disc { r: radius as f32 }, radius as f32),
-                DistractorShape::Pen { half_length, radius } => (
+                DistractorShape::Disc { radius } => {
+                    (Shape::Disc { r: radius as f32 }, radius as f32)
+                }
+                DistractorShape::Pen {
+                    half_length,
+                    radius,
+                } => (
                     Shape::Capsule {
                         h: half_length as f32,
                         r: radius as f32,
@@ -536,7 +590,11 @@ impl Scene {
                 pattern: d.pattern,
                 seed: hash64(seed ^ i as u64),
             };
-            if d.above_target { above.push(obj) } else { below.push(obj) }
+            if d.above_target {
+                above.push(obj)
+            } else {
+                below.push(obj)
+            }
         }
         let shadow = params.shadow.as_ref().map(|s| {
             let a = [s.a[0] as f32, s.a[1] as f32];
@@ -562,6 +620,10 @@ impl Scene {
                 Target::TeaBag(b) => [b.center[0] as f32 + 0.2, b.center[1] as f32 + 0.2],
                 Target::AprilTags(t) => [t.center[0] as f32 + 0.2, t.center[1] as f32 + 0.2],
             },
+            table_rot: [
+                params.table.angle.cos() as f32,
+                params.table.angle.sin() as f32,
+            ],
             detail: detail_texture(hash64(seed ^ 0xDE7A)),
             detail_gain: 0.05 + 0.15 * params.table.roughness,
             target,
@@ -596,8 +658,12 @@ impl Scene {
             2
         };
         let ks = k / (1 << level) as f32;
-        let t = self.table[level]
-            .sample_wrap((x + self.table_origin[0]) * ks, (y + self.table_origin[1]) * ks);
+        let [c, s] = self.table_rot;
+        let (u, v) = (c * x + s * y, -s * x + c * y);
+        let t = self.table[level].sample_wrap(
+            (u + self.table_origin[0]) * ks,
+            (v + self.table_origin[1]) * ks,
+        );
         // Fine grain only where a pixel is small enough to see it.
         if fp < 0.0006 {
             let d = self.detail.sample_wrap(x * 8000.0, y * 8000.0)[0];
@@ -611,14 +677,16 @@ impl Scene {
     #[inline]
     fn light(&self, x: f32, y: f32) -> [f32; 3] {
         let mut dir = self.directional;
-        if let Some(s) = &self.shadow {
-            if s.bbox.contains(x, y, 0.0) {
-                let sd = dist_segment(x, y, s.a, s.b) - s.half_width;
-                dir *= 1.0 - s.strength * smoothstep(s.penumbra, -s.penumbra, sd);
-            }
+        if let Some(s) = &self.shadow
+            && s.bbox.contains(x, y, 0.0)
+        {
+            let sd = dist_segment(x, y, s.a, s.b) - s.half_width;
+            dir *= 1.0 - s.strength * smoothstep(s.penumbra, -s.penumbra, sd);
         }
         let (dx, dy) = (x - self.hotspot[0], y - self.hotspot[1]);
-        let hot = 1.0 + self.hotspot_gain * (-(dx * dx + dy * dy) * self.hotspot_inv_r2).exp();
+        // Lamp fall-off 1 / (1 + d²/r²)²: close to a point light's, no exp().
+        let q = 1.0 + (dx * dx + dy * dy) * self.hotspot_inv_r2;
+        let hot = 1.0 + self.hotspot_gain / (q * q);
         let e = (self.ambient + dir) * hot;
         [self.gain[0] * e, self.gain[1] * e, self.gain[2] * e]
     }
@@ -660,10 +728,9 @@ impl Scene {
                     let sd = sd_round_rect(lx, ly, b.hl, b.hw, b.r);
                     near = near.min(sd.abs());
                     if sd < 0.0 {
-                        let t = b.tex.sample_clamp(
-                            (lx + b.hl) * b.texel_per_m,
-                            (b.hw - ly) * b.texel_per_m,
-                        );
+                        let t = b
+                            .tex
+                            .sample_clamp((lx + b.hl) * b.texel_per_m, (b.hw - ly) * b.texel_per_m);
                         let tab = self.table_albedo(x, y, fp);
                         let tr = t[3];
                         let col = [
@@ -674,25 +741,29 @@ impl Scene {
                         return (col, near);
                     }
                     // Contact shadow of the bag's thickness on the table.
-                    let sds = sd_round_rect(lx - b.ao_shift[0], ly - b.ao_shift[1], b.hl, b.hw, b.r);
-                    ao = 1.0 - 0.45 * (-sds.max(0.0) / 0.0012).exp() * (0.5 + 0.5 * smoothstep(0.0, 0.0006, sd));
+                    let sds =
+                        sd_round_rect(lx - b.ao_shift[0], ly - b.ao_shift[1], b.hl, b.hw, b.r);
+                    ao = 1.0
+                        - 0.45
+                            * (-sds.max(0.0) / 0.0012).exp()
+                            * (0.5 + 0.5 * smoothstep(0.0, 0.0006, sd));
                 }
                 if b.string_bbox.contains(x, y, fp) {
-                    if let Some((tag, _)) = &b.tag {
-                        if tag.bbox.contains(x, y, fp) {
-                            let (lx, ly) = tag.frame.to_local(x, y);
-                            let sd = tag.sd(lx, ly);
-                            near = near.min(sd.abs());
-                            if sd < 0.0 {
-                                let mut c = tag.albedo(lx, ly, &self.detail);
-                                if let Shape::RoundRect { hx, .. } = tag.shape {
-                                    // A printed band across the far end of the tag.
-                                    if lx > hx * 0.25 {
-                                        c = mix(c, scale3(tag.color2, 0.9), 0.9);
-                                    }
+                    if let Some((tag, _)) = &b.tag
+                        && tag.bbox.contains(x, y, fp)
+                    {
+                        let (lx, ly) = tag.frame.to_local(x, y);
+                        let sd = tag.sd(lx, ly);
+                        near = near.min(sd.abs());
+                        if sd < 0.0 {
+                            let mut c = tag.albedo(lx, ly, &self.detail);
+                            if let Shape::RoundRect { hx, .. } = tag.shape {
+                                // A printed band across the far end of the tag.
+                                if lx > hx * 0.25 {
+                                    c = mix(c, scale3(tag.color2, 0.9), 0.9);
                                 }
-                                return (c, near);
                             }
+                            return (c, near);
                         }
                     }
                     let mut d = f32::INFINITY;
@@ -734,13 +805,15 @@ impl Scene {
             }
         }
         for o in &self.below {
-            if o.bbox.contains(x, y, fp) {
+            // The box is widened by the contact-shadow reach.
+            if o.bbox.contains(x, y, fp + AO_REACH) {
                 let (lx, ly) = o.frame.to_local(x, y);
                 let sd = o.sd(lx, ly);
                 near = near.min(sd.abs());
                 if sd < 0.0 {
                     return (scale3(o.albedo(lx, ly, &self.detail), ao), near);
                 }
+                ao *= 1.0 - 0.4 * (-sd / 0.0015).exp();
             }
         }
         (scale3(self.table_albedo(x, y, fp), ao), near)
@@ -904,24 +977,37 @@ impl Renderer {
             let h1 = hash64(noise_seed ^ idx as u64);
             let h2 = hash64(h1);
             let u = |h: u64, s: u32| ((h >> s) & 0xFFFF) as f32 * (1.0 / 65536.0);
+            // Mostly luma noise with a smaller chroma part, as a camera's
+            // ISP leaves it after demosaicing and chroma denoising.
+            let common = 0.85 * (u(h1, 0) + u(h1, 16) - 1.0);
             let tri = [
-                u(h1, 0) + u(h1, 16) - 1.0,
-                u(h1, 32) + u(h1, 48) - 1.0,
-                u(h2, 0) + u(h2, 16) - 1.0,
+                common + 0.4 * (u(h1, 32) + u(h1, 48) - 1.0),
+                common + 0.4 * (u(h2, 0) + u(h2, 16) - 1.0),
+                common + 0.4 * (u(h2, 32) + u(h2, 48) - 1.0),
             ];
+            // Shot noise from the pixel's luminance: one square root, not three.
+            let lum = (0.3 * rgb[0] + 0.59 * rgb[1] + 0.11 * rgb[2]) * v;
+            let sigma = (sensor.read_noise + sensor.shot_noise * lum.max(0.0).sqrt()) * 2.449;
             for c in 0..3 {
                 let s = (rgb[c] * v).max(0.0);
-                let sigma = sensor.read_noise + sensor.shot_noise * s.sqrt();
-                let val = s + sigma * 2.449 * tri[c];
+                let val = s + sigma * tri[c];
                 px[c] = lut[((val.clamp(0.0, 1.0)) * (LUT_N - 1) as f32) as usize];
             }
         };
         match opts.motion {
             None => {
                 let centers = &self.centers;
-                render_pass(&self.centers, &self.corners, self.pix, k, scene, pose, |idx, rgb| {
-                    finish(idx, rgb, centers[idx][2], &mut out[3 * idx..3 * idx + 3]);
-                });
+                render_pass(
+                    &self.centers,
+                    &self.corners,
+                    self.pix,
+                    k,
+                    scene,
+                    pose,
+                    |idx, rgb| {
+                        finish(idx, rgb, centers[idx][2], &mut out[3 * idx..3 * idx + 3]);
+                    },
+                );
             }
             Some(m) => {
                 const STEPS: usize = 8;
@@ -936,15 +1022,28 @@ impl Renderer {
                     );
                     let p = pose * delta;
                     let acc = &mut self.acc;
-                    render_pass(&self.centers, &self.corners, self.pix, k, scene, &p, |idx, rgb| {
-                        let a = &mut acc[idx];
-                        a[0] += rgb[0] * w;
-                        a[1] += rgb[1] * w;
-                        a[2] += rgb[2] * w;
-                    });
+                    render_pass(
+                        &self.centers,
+                        &self.corners,
+                        self.pix,
+                        k,
+                        scene,
+                        &p,
+                        |idx, rgb| {
+                            let a = &mut acc[idx];
+                            a[0] += rgb[0] * w;
+                            a[1] += rgb[1] * w;
+                            a[2] += rgb[2] * w;
+                        },
+                    );
                 }
                 for idx in 0..n {
-                    finish(idx, self.acc[idx], self.centers[idx][2], &mut out[3 * idx..3 * idx + 3]);
+                    finish(
+                        idx,
+                        self.acc[idx],
+                        self.centers[idx][2],
+                        &mut out[3 * idx..3 * idx + 3],
+                    );
                 }
             }
         }
@@ -1009,8 +1108,10 @@ fn render_pass(
             let mut sum = [0.0f32; 3];
             for b in SUB {
                 for a in SUB {
-                    let rx = (c00[0] * (1.0 - a) + c10[0] * a) * (1.0 - b) + (c01[0] * (1.0 - a) + c11[0] * a) * b;
-                    let ry = (c00[1] * (1.0 - a) + c10[1] * a) * (1.0 - b) + (c01[1] * (1.0 - a) + c11[1] * a) * b;
+                    let rx = (c00[0] * (1.0 - a) + c10[0] * a) * (1.0 - b)
+                        + (c01[0] * (1.0 - a) + c11[0] * a) * b;
+                    let ry = (c00[1] * (1.0 - a) + c10[1] * a) * (1.0 - b)
+                        + (c01[1] * (1.0 - a) + c11[1] * a) * b;
                     let col = match hit(rx, ry) {
                         Some((x, y, _, _)) => scene.sample_at(x, y, fp * 0.25).0,
                         None => background,

@@ -305,8 +305,8 @@ impl Default for Ranges {
             exposure: [0.85, 1.15],
             color_temp_k: [3200.0, 6500.0],
             vignetting: [0.1, 0.35],
-            read_noise: [0.004, 0.012],
-            shot_noise: [0.005, 0.015],
+            read_noise: [0.002, 0.006],
+            shot_noise: [0.004, 0.012],
             distractors: [0, 2],
             shadow_probability: 0.2,
             tag_probability: 0.7,
@@ -327,7 +327,7 @@ impl Ranges {
         Self {
             distractors: [0, 0],
             shadow_probability: 0.0,
-            read_noise: [0.003, 0.006],
+            read_noise: [0.0015, 0.003],
             ..Self::default()
         }
     }
@@ -336,8 +336,8 @@ impl Ranges {
     pub fn low_light() -> Self {
         Self {
             exposure: [0.18, 0.4],
-            read_noise: [0.012, 0.025],
-            shot_noise: [0.015, 0.03],
+            read_noise: [0.008, 0.018],
+            shot_noise: [0.012, 0.025],
             color_temp_k: [2700.0, 4000.0],
             vignetting: [0.3, 0.5],
             ..Self::default()
@@ -415,18 +415,23 @@ fn table_params(rng: &mut ChaCha8Rng, kinds: &[TableKind]) -> TableParams {
             let g = rng.random_range(0.35..0.8f32);
             let a = jitter(rng, [g, g * 0.98, g * 0.94], 0.05);
             let b = a.map(|v| v * rng.random_range(0.4..0.7));
-            (a, b, rng.random_range(0.0008..0.002), 0.3)
+            (a, b, rng.random_range(0.0006..0.0015), 0.3)
         }
         TableKind::Cloth => {
             let a = object_color(rng).map(|v| v * 0.6 + 0.08);
             let b = a.map(|v| (v * 1.3).min(1.0));
-            (a, b, rng.random_range(0.0008..0.0018), 0.5)
+            (a, b, rng.random_range(0.0025..0.005), 0.5)
         }
         TableKind::Plain => {
             let g = rng.random_range(0.05..0.6f32);
             let a = jitter(rng, [g, g, g * 0.97], 0.12);
             let b = a.map(|v| v * 0.85);
-            (a, b, rng.random_range(0.02..0.08), rng.random_range(0.1..0.6))
+            (
+                a,
+                b,
+                rng.random_range(0.02..0.08),
+                rng.random_range(0.1..0.6),
+            )
         }
     };
     TableParams {
@@ -521,7 +526,10 @@ impl SceneParams {
         let paper = jitter(&mut rng, [0.80, 0.77, 0.68], 0.06);
         let tea = jitter(&mut rng, [0.22, 0.11, 0.04], 0.25);
         let tag = rng.random_bool(ranges.tag_probability).then(|| {
-            let size = [rng.random_range(0.018..0.024), rng.random_range(0.022..0.03)];
+            let size = [
+                rng.random_range(0.018..0.024),
+                rng.random_range(0.022..0.03),
+            ];
             let reach = rng.random_range(0.02..0.06);
             TagParams {
                 offset: [
@@ -579,7 +587,8 @@ impl SceneParams {
             s.strength = rng.random_range(0.7..1.0);
             s
         });
-        let n = rng.random_range(ranges.distractors[0]..=ranges.distractors[1].max(ranges.distractors[0]));
+        let n = rng
+            .random_range(ranges.distractors[0]..=ranges.distractors[1].max(ranges.distractors[0]));
         let distractors = (0..n).map(|_| distractor(&mut rng, center)).collect();
         let sensor = Sensor {
             read_noise: uf32(&mut rng, ranges.read_noise),

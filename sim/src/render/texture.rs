@@ -23,7 +23,8 @@ pub(crate) fn ffloor(x: f32) -> f32 {
 #[inline(always)]
 fn lattice(ix: i32, iy: i32, seed: u32) -> f32 {
     // A cheap 32-bit integer hash (lowbias32); plenty for texture noise.
-    let mut h = (ix as u32).wrapping_mul(0x8DA6_B343) ^ (iy as u32).wrapping_mul(0xD816_3841) ^ seed;
+    let mut h =
+        (ix as u32).wrapping_mul(0x8DA6_B343) ^ (iy as u32).wrapping_mul(0xD816_3841) ^ seed;
     h ^= h >> 16;
     h = h.wrapping_mul(0x7FEB_352D);
     h ^= h >> 15;
@@ -51,6 +52,46 @@ pub(crate) fn value_noise(x: f32, y: f32, seed: u64) -> f32 {
     let top = a + (b - a) * tx;
     let bot = c + (d - c) * tx;
     top + (bot - top) * ty
+}
+
+/// Value noise whose lattice repeats every `px` × `py` cells, so a texture
+/// built from it tiles without a seam.
+pub(crate) fn value_noise_p(x: f32, y: f32, seed: u64, px: i32, py: i32) -> f32 {
+    let seed = (seed ^ (seed >> 32)) as u32;
+    let (fx, fy) = (ffloor(x), ffloor(y));
+    let (ix, iy) = (fx as i32, fy as i32);
+    let (tx, ty) = (smooth(x - fx), smooth(y - fy));
+    let (x0, x1) = (ix.rem_euclid(px), (ix + 1).rem_euclid(px));
+    let (y0, y1) = (iy.rem_euclid(py), (iy + 1).rem_euclid(py));
+    let a = lattice(x0, y0, seed);
+    let b = lattice(x1, y0, seed);
+    let c = lattice(x0, y1, seed);
+    let d = lattice(x1, y1, seed);
+    let top = a + (b - a) * tx;
+    let bot = c + (d - c) * tx;
+    top + (bot - top) * ty
+}
+
+/// Periodic fractal noise over the unit tile: `fx` × `fy` cells in the
+/// first octave (doubling per octave), normalised to about [0, 1].
+pub(crate) fn fbm_p(x: f32, y: f32, fx: i32, fy: i32, octaves: u32, seed: u64) -> f32 {
+    let (mut sum, mut amp, mut norm) = (0.0, 1.0, 0.0);
+    let (mut px, mut py) = (fx.max(1), fy.max(1));
+    for o in 0..octaves {
+        sum += amp
+            * value_noise_p(
+                x * px as f32,
+                y * py as f32,
+                seed.wrapping_add(o as u64 * 7919),
+                px,
+                py,
+            );
+        norm += amp;
+        amp *= 0.5;
+        px *= 2;
+        py *= 2;
+    }
+    sum / norm
 }
 
 /// Fractal sum of `octaves` value-noise layers, normalised to about [0, 1].
@@ -168,11 +209,20 @@ impl Texture {
         let b = self.data[self.index(x1, y0)];
         let c = self.data[self.index(x0, y1)];
         let d = self.data[self.index(x1, y1)];
-        let (wa, wb, wc, wd) = ((1.0 - tx) * (1.0 - ty), tx * (1.0 - ty), (1.0 - tx) * ty, tx * ty);
+        let (wa, wb, wc, wd) = (
+            (1.0 - tx) * (1.0 - ty),
+            tx * (1.0 - ty),
+            (1.0 - tx) * ty,
+            tx * ty,
+        );
         const S: f32 = 1.0 / 255.0;
         let mut out = [0.0; 4];
         for k in 0..4 {
-            let v = (f32::from(a[k]) * wa + f32::from(b[k]) * wb + f32::from(c[k]) * wc + f32::from(d[k]) * wd) * S;
+            let v = (f32::from(a[k]) * wa
+                + f32::from(b[k]) * wb
+                + f32::from(c[k]) * wc
+                + f32::from(d[k]) * wd)
+                * S;
             out[k] = v * v;
         }
         out
@@ -205,7 +255,10 @@ mod tests {
         };
         let mid = ((85.0f32 + 255.0) / 2.0 / 255.0).powi(2);
         assert!((t.sample_wrap(1.0, 0.5)[0] - mid).abs() < 1e-3);
-        assert!((t.sample_wrap(2.0, 0.5)[0] - mid).abs() < 1e-3, "wraps between last and first");
+        assert!(
+            (t.sample_wrap(2.0, 0.5)[0] - mid).abs() < 1e-3,
+            "wraps between last and first"
+        );
         assert!((t.sample_clamp(5.0, 0.5)[0] - 1.0).abs() < 1e-6);
         assert_eq!(ffloor(-0.5), -1.0);
         assert_eq!(ffloor(2.0), 2.0);
