@@ -22,8 +22,16 @@ fn frames(n: u64) -> Vec<Frame> {
         .map(|i| {
             let mut f = Frame::new(k.width, k.height);
             let pose = look_at_pose([0.27, 0.0, 0.0], 0.2 + 0.01 * i as f64, 0.1, 3.1, 0.0);
-            r.render(&scene, &pose, &FrameOptions { frame_index: i, motion: None }, &mut f.rgb)
-                .unwrap();
+            r.render(
+                &scene,
+                &pose,
+                &FrameOptions {
+                    frame_index: i,
+                    motion: None,
+                },
+                &mut f.rgb,
+            )
+            .unwrap();
             f.seq = 100 + i;
             f.stamp = Duration::from_nanos(1_000_000_007 + i * 33_333_333);
             f
@@ -41,7 +49,10 @@ fn replay_is_bit_exact_with_stamps() {
     }
     assert_eq!(rec.len(), 5);
     let csv = std::fs::read_to_string(dir.join(TIMESTAMPS_FILE)).unwrap();
-    assert!(csv.starts_with("seq,stamp_ns,file\n100,1000000007,00000100.png\n"), "{csv}");
+    assert!(
+        csv.starts_with("seq,stamp_ns,file\n100,1000000007,00000100.png\n"),
+        "{csv}"
+    );
 
     let mut cam = ReplayCamera::open(&dir, false).unwrap();
     assert_eq!(cam.size(), [320, 180]);
@@ -54,7 +65,10 @@ fn replay_is_bit_exact_with_stamps() {
         assert_eq!((f.width, f.height), (want.width, want.height));
         assert!(f.rgb == want.rgb, "frame {} pixels differ", want.seq);
     }
-    assert!(matches!(cam.grab(&mut f), Err(CameraError::EndOfStream { .. })));
+    assert!(matches!(
+        cam.grab(&mut f),
+        Err(CameraError::EndOfStream { .. })
+    ));
 
     // Looping keeps stamps increasing.
     let mut cam = ReplayCamera::open(&dir, true).unwrap();
@@ -105,8 +119,15 @@ fn truncated_png_is_a_bad_frame_naming_the_file() {
 fn bad_index_is_an_open_error_with_line() {
     let dir = tmpdir("index");
     std::fs::create_dir_all(&dir).unwrap();
-    assert!(matches!(ReplayCamera::open(&dir, false), Err(CameraError::Open { .. })));
-    std::fs::write(dir.join(TIMESTAMPS_FILE), "seq,stamp_ns,file\n1,abc,x.png\n").unwrap();
+    assert!(matches!(
+        ReplayCamera::open(&dir, false),
+        Err(CameraError::Open { .. })
+    ));
+    std::fs::write(
+        dir.join(TIMESTAMPS_FILE),
+        "seq,stamp_ns,file\n1,abc,x.png\n",
+    )
+    .unwrap();
     let e = ReplayCamera::open(&dir, false).unwrap_err().to_string();
     assert!(e.contains("line 2") && e.contains("stamp_ns"), "{e}");
     std::fs::write(dir.join(TIMESTAMPS_FILE), "a,b\n").unwrap();

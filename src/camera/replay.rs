@@ -89,17 +89,30 @@ impl FrameRecorder {
                 ),
             });
         }
-        image::save_buffer(&path, &frame.rgb, frame.width, frame.height, image::ExtendedColorType::Rgb8)
-            .map_err(|e| RecordError::Encode {
-                path: path.clone(),
-                reason: e.to_string(),
-            })?;
+        image::save_buffer(
+            &path,
+            &frame.rgb,
+            frame.width,
+            frame.height,
+            image::ExtendedColorType::Rgb8,
+        )
+        .map_err(|e| RecordError::Encode {
+            path: path.clone(),
+            reason: e.to_string(),
+        })?;
         let csv_path = self.dir.join(TIMESTAMPS_FILE);
         let io = |source| RecordError::Io {
             path: csv_path.clone(),
             source,
         };
-        writeln!(self.csv, "{},{},{}", frame.seq, frame.stamp.as_nanos(), file).map_err(io)?;
+        writeln!(
+            self.csv,
+            "{},{},{}",
+            frame.seq,
+            frame.stamp.as_nanos(),
+            file
+        )
+        .map_err(io)?;
         self.csv.flush().map_err(io)?;
         self.count += 1;
         Ok(path)
@@ -164,11 +177,27 @@ impl ReplayCamera {
             if line.trim().is_empty() {
                 continue;
             }
-            let bad = |what: &str| open(format!("{}: line {}: {what}: {line:?}", csv_path.display(), n + 1));
+            let bad = |what: &str| {
+                open(format!(
+                    "{}: line {}: {what}: {line:?}",
+                    csv_path.display(),
+                    n + 1
+                ))
+            };
             let mut f = line.splitn(3, ',');
-            let seq = f.next().and_then(|s| s.trim().parse().ok()).ok_or_else(|| bad("bad seq"))?;
-            let ns: u64 = f.next().and_then(|s| s.trim().parse().ok()).ok_or_else(|| bad("bad stamp_ns"))?;
-            let file = f.next().map(|s| s.trim().to_string()).filter(|s| !s.is_empty()).ok_or_else(|| bad("missing file"))?;
+            let seq = f
+                .next()
+                .and_then(|s| s.trim().parse().ok())
+                .ok_or_else(|| bad("bad seq"))?;
+            let ns: u64 = f
+                .next()
+                .and_then(|s| s.trim().parse().ok())
+                .ok_or_else(|| bad("bad stamp_ns"))?;
+            let file = f
+                .next()
+                .map(|s| s.trim().to_string())
+                .filter(|s| !s.is_empty())
+                .ok_or_else(|| bad("missing file"))?;
             if file.contains('/') || file.contains("..") {
                 return Err(bad("file must be a plain name inside the folder"));
             }
@@ -178,7 +207,9 @@ impl ReplayCamera {
                 file,
             });
         }
-        let first = entries.first().ok_or_else(|| open(format!("{}: no frames", csv_path.display())))?;
+        let first = entries
+            .first()
+            .ok_or_else(|| open(format!("{}: no frames", csv_path.display())))?;
         let first_path = dir.join(&first.file);
         let (w, h) = image::image_dimensions(&first_path).map_err(|e| CameraError::BadFrame {
             source_name: name.clone(),
@@ -215,7 +246,10 @@ impl Camera for ReplayCamera {
                     source_name: self.name.clone(),
                 });
             }
-            let (first, last) = (self.entries[0].stamp, self.entries[self.entries.len() - 1].stamp);
+            let (first, last) = (
+                self.entries[0].stamp,
+                self.entries[self.entries.len() - 1].stamp,
+            );
             let step = if self.entries.len() > 1 {
                 (last - first) / (self.entries.len() as u32 - 1)
             } else {
@@ -232,7 +266,9 @@ impl Camera for ReplayCamera {
             source_name: self.name.clone(),
             reason: format!("{}: {reason}", path.display()),
         };
-        let img = image::open(&path).map_err(|err| bad(err.to_string()))?.into_rgb8();
+        let img = image::open(&path)
+            .map_err(|err| bad(err.to_string()))?
+            .into_rgb8();
         if [img.width(), img.height()] != self.size {
             return Err(bad(format!(
                 "size {}×{} differs from the recording's {}×{}",

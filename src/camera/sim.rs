@@ -108,9 +108,13 @@ impl SimCamera {
             return Err(open(format!("fps = {} (must be in (0, 1000])", config.fps)));
         }
         if !(config.exposure_s.is_finite() && (0.0..=0.1).contains(&config.exposure_s)) {
-            return Err(open(format!("exposure_s = {} (must be in [0, 0.1])", config.exposure_s)));
+            return Err(open(format!(
+                "exposure_s = {} (must be in [0, 0.1])",
+                config.exposure_s
+            )));
         }
-        let renderer = Renderer::new(config.intrinsics, config.distortion).map_err(|e| open(e.to_string()))?;
+        let renderer =
+            Renderer::new(config.intrinsics, config.distortion).map_err(|e| open(e.to_string()))?;
         let scene = Scene::new(&config.scene).map_err(|e| open(e.to_string()))?;
         Ok(Self {
             name,
