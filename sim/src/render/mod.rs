@@ -36,7 +36,7 @@ pub use truth::{GroundTruth, corner_order};
 
 /// Version of the renderer's pixels. Datasets and models record it; bump it
 /// on any change that alters a rendered pixel for the same inputs.
-pub const RENDERER_VERSION: u32 = 2;
+pub const RENDERER_VERSION: u32 = 3;
 
 /// Why a frame could not be rendered.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

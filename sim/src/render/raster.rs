@@ -89,12 +89,26 @@ fn sd_round_rect(lx: f32, ly: f32, hx: f32, hy: f32, r: f32) -> f32 {
 }
 
 #[inline]
-fn dist_segment(px: f32, py: f32, a: [f32; 2], b: [f32; 2]) -> f32 {
+fn dist2_segment(px: f32, py: f32, a: [f32; 2], b: [f32; 2]) -> f32 {
     let (bx, by) = (b[0] - a[0], b[1] - a[1]);
     let (qx, qy) = (px - a[0], py - a[1]);
     let t = ((qx * bx + qy * by) / (bx * bx + by * by).max(1e-12)).clamp(0.0, 1.0);
     let (dx, dy) = (qx - t * bx, qy - t * by);
-    (dx * dx + dy * dy).sqrt()
+    dx * dx + dy * dy
+}
+
+#[inline]
+fn dist_segment(px: f32, py: f32, a: [f32; 2], b: [f32; 2]) -> f32 {
+    dist2_segment(px, py, a, b).sqrt()
+}
+
+/// Soft fall-off (1 + x/4)⁻⁴ ≈ exp(−x) for x ≥ 0 (same shape, slightly
+/// longer tail): a libm exp per pixel was measurable in the frame time.
+#[inline(always)]
+fn soft_exp_neg(x: f32) -> f32 {
+    let q = 1.0 + 0.25 * x.max(0.0);
+    let q2 = q * q;
+    1.0 / (q2 * q2)
 }
 
 #[inline]
@@ -745,7 +759,7 @@ impl Scene {
                         sd_round_rect(lx - b.ao_shift[0], ly - b.ao_shift[1], b.hl, b.hw, b.r);
                     ao = 1.0
                         - 0.45
-                            * (-sds.max(0.0) / 0.0012).exp()
+                            * soft_exp_neg(sds.max(0.0) / 0.0012)
                             * (0.5 + 0.5 * smoothstep(0.0, 0.0006, sd));
                 }
                 if b.string_bbox.contains(x, y, fp) {
@@ -766,11 +780,11 @@ impl Scene {
                             return (c, near);
                         }
                     }
-                    let mut d = f32::INFINITY;
+                    let mut d2 = f32::INFINITY;
                     for w in b.string.windows(2) {
-                        d = d.min(dist_segment(x, y, w[0], w[1]));
+                        d2 = d2.min(dist2_segment(x, y, w[0], w[1]));
                     }
-                    let sd = d - 0.0003;
+                    let sd = d2.sqrt() - 0.0003;
                     near = near.min(sd.abs());
                     if sd < 0.0 {
                         return (b.string_color, near);
@@ -813,7 +827,7 @@ impl Scene {
                 if sd < 0.0 {
                     return (scale3(o.albedo(lx, ly, &self.detail), ao), near);
                 }
-                ao *= 1.0 - 0.4 * (-sd / 0.0015).exp();
+                ao *= 1.0 - 0.4 * soft_exp_neg(sd / 0.0015);
             }
         }
         (scale3(self.table_albedo(x, y, fp), ao), near)
@@ -975,15 +989,16 @@ impl Renderer {
         let finish = |idx: usize, rgb: [f32; 3], r2: f32, px: &mut [u8]| {
             let v = (1.0 - vig * r2).max(0.0);
             let h1 = hash64(noise_seed ^ idx as u64);
-            let h2 = hash64(h1);
             let u = |h: u64, s: u32| ((h >> s) & 0xFFFF) as f32 * (1.0 / 65536.0);
-            // Mostly luma noise with a smaller chroma part, as a camera's
-            // ISP leaves it after demosaicing and chroma denoising.
+            // Mostly luma noise (triangular) with a smaller chroma part, as
+            // a camera's ISP leaves it after demosaicing and chroma
+            // denoising; one hash per pixel.
             let common = 0.85 * (u(h1, 0) + u(h1, 16) - 1.0);
+            let (cr, cb) = (u(h1, 32) - 0.5, u(h1, 48) - 0.5);
             let tri = [
-                common + 0.4 * (u(h1, 32) + u(h1, 48) - 1.0),
-                common + 0.4 * (u(h2, 0) + u(h2, 16) - 1.0),
-                common + 0.4 * (u(h2, 32) + u(h2, 48) - 1.0),
+                common + 0.5 * cr,
+                common - 0.25 * (cr + cb),
+                common + 0.5 * cb,
             ];
             // Shot noise from the pixel's luminance: one square root, not three.
             let lum = (0.3 * rgb[0] + 0.59 * rgb[1] + 0.11 * rgb[2]) * v;
