@@ -6,6 +6,18 @@ use ibvs_sim::render::{
     Distortion, FrameOptions, Intrinsics, Ranges, Renderer, Scene, SceneParams, look_at_pose,
 };
 
+/// This thread's CPU time: on the shared two-core VM wall time mostly
+/// measures the other tenants, so the `cpu_` benchmarks report CPU time.
+fn thread_cpu() -> std::time::Duration {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid, writable timespec; the clock id exists on Linux.
+    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    std::time::Duration::new(ts.tv_sec as u64, ts.tv_nsec as u32)
+}
+
 fn bench(c: &mut Criterion) {
     let p = SceneParams::random(5, &Ranges::default());
     let scene = Scene::new(&p).expect("scene");
@@ -23,6 +35,20 @@ fn bench(c: &mut Criterion) {
                     motion: None,
                 };
                 r.render(&scene, &pose, &opts, &mut buf).expect("render")
+            })
+        });
+        c.bench_function(&format!("cpu_render_{}x{}", k.width, k.height), |b| {
+            b.iter_custom(|iters| {
+                let t0 = thread_cpu();
+                for _ in 0..iters {
+                    i += 1;
+                    let opts = FrameOptions {
+                        frame_index: i,
+                        motion: None,
+                    };
+                    std::hint::black_box(r.render(&scene, &pose, &opts, &mut buf).expect("render"));
+                }
+                thread_cpu() - t0
             })
         });
     }
