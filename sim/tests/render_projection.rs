@@ -384,3 +384,27 @@ fn motion_blur_smears_edges() {
     // 0.2 m/s × 20 ms = 4 mm ≈ 3.4 px at 0.2 m: both edges smear.
     assert!(mb >= ms + 4, "blurred transition pixels {mb} vs sharp {ms}");
 }
+
+#[test]
+fn a_distractor_on_a_corner_makes_it_invisible() {
+    use ibvs_sim::render::{Distractor, DistractorShape, Pattern};
+    let mut p = plain_scene(0.0);
+    let corner = p.bag().unwrap().corners_world()[0];
+    p.distractors.push(Distractor {
+        shape: DistractorShape::Disc { radius: 0.01 },
+        center: [corner[0], corner[1]],
+        yaw: 0.0,
+        color: [0.6, 0.1, 0.1],
+        color2: [0.6, 0.1, 0.1],
+        pattern: Pattern::Solid,
+        above_target: true,
+    });
+    let scene = Scene::new(&p).unwrap();
+    let r = Renderer::new(Intrinsics::zed_mini_320x180(), Distortion::default()).unwrap();
+    let gt = r.ground_truth(&scene, &look_at_pose([0.27, 0.0, 0.0], 0.2, 0.1, 3.0, 0.0));
+    assert!(gt.all_in_image());
+    let hidden: Vec<usize> = (0..4).filter(|&i| !gt.visible[i]).collect();
+    assert_eq!(hidden.len(), 1, "{:?}", gt.visible);
+    let w = gt.corners_world[hidden[0]];
+    assert!((w[0] - corner[0]).abs() < 1e-12 && (w[1] - corner[1]).abs() < 1e-12);
+}
