@@ -3,16 +3,21 @@
 //! `ibvs-sim servos [--ids 11,12,13,14,15] [--baud 1000000] [--link PATH]
 //! [--watchdog-realtime] [--pace] [--faults PLAN]` prints the pty slave path
 //! on stdout (one line), optionally links PATH to it, and serves until
-//! SIGINT/SIGTERM.
+//! SIGINT/SIGTERM. Unless `--no-arm-service`, it also publishes the mock
+//! arm's true joint state every millisecond on the iceoryx2 service
+//! `--arm-service` (default `ibvs-sim/arm`, see `ibvs_sim::arm_service`).
 
 use std::io::Write;
 use std::path::PathBuf;
 use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc;
+use std::time::Duration;
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
 use ibvs_sim::SystemMonotonic;
+use ibvs_sim::arm_service::{ArmPublisher, DEFAULT_SERVICE};
 use ibvs_sim::fault::FaultPlan;
 use ibvs_sim::servos::{ChainConfig, MockChain};
 
@@ -58,11 +63,19 @@ enum Cmd {
         /// Fault plan (TOML if the name ends in .toml, else JSON).
         #[arg(long)]
         faults: Option<PathBuf>,
+        /// Do not publish the true joint state over iceoryx2.
+        #[arg(long)]
+        no_arm_service: bool,
+        /// iceoryx2 service name for the true joint state.
+        #[arg(long, default_value = DEFAULT_SERVICE)]
+        arm_service: String,
     },
 }
 
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
+    // iceoryx2 logs to stderr itself; keep it to errors unless IOX2_LOG_LEVEL says otherwise.
+    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
     match cli.cmd {
         Cmd::Servos {
             ids,
@@ -74,6 +87,8 @@ fn main() -> anyhow::Result<()> {
             return_delay,
             angles,
             faults,
+            no_arm_service,
+            arm_service,
         } => {
             let gripper_id = match gripper.as_str() {
                 "none" => None,
@@ -83,7 +98,12 @@ fn main() -> anyhow::Result<()> {
                 ),
             };
             let gripper_id = gripper_id.filter(|g| ids.contains(g));
-            let n_joints = ids.iter().filter(|i| Some(**i) != gripper_id).count();
+            let joint_ids: Vec<u8> = ids
+                .iter()
+                .copied()
+                .filter(|i| Some(*i) != gripper_id)
+                .collect();
+            let n_joints = joint_ids.len();
             let mut initial_angles = angles;
             initial_angles.resize(n_joints, 0.0);
             let cfg = ChainConfig {
@@ -112,14 +132,61 @@ fn main() -> anyhow::Result<()> {
             if let Some(plan) = &plan {
                 chain.faults().load_plan(plan);
             }
+            // The arm service is an extra: a failure (say, another mock
+            // already publishes on the name) is reported, not fatal.
+            let publisher = if no_arm_service {
+                None
+            } else {
+                ArmPublisher::open(&arm_service)
+                    .inspect_err(|e| {
+                        eprintln!("ibvs-sim: not publishing the arm state: {e}");
+                    })
+                    .ok()
+            };
             {
                 let mut out = std::io::stdout().lock();
                 writeln!(out, "{}", chain.tty_path().display())?;
                 out.flush()?;
             }
-            let _ = rx.recv();
+            let stop = AtomicBool::new(false);
+            let served = std::thread::scope(|scope| -> anyhow::Result<()> {
+                if let Some(publisher) = publisher {
+                    let (chain, stop, joint_ids) = (&chain, &stop, &joint_ids);
+                    std::thread::Builder::new()
+                        .name("arm-service".into())
+                        .spawn_scoped(scope, move || {
+                            publish_loop(publisher, chain, joint_ids, stop)
+                        })
+                        .context("spawning the arm-service thread")?;
+                }
+                let _ = rx.recv();
+                stop.store(true, Ordering::Release);
+                Ok(())
+            });
             chain.shutdown();
-            Ok(())
+            served
         }
+    }
+}
+
+/// Publish the true joint state about every millisecond until `stop`.
+/// Errors are reported once per second at most and never end the mock.
+fn publish_loop(
+    mut publisher: ArmPublisher,
+    chain: &MockChain,
+    joint_ids: &[u8],
+    stop: &AtomicBool,
+) {
+    let mut failures = 0u64;
+    let mut last_report: Option<std::time::Instant> = None;
+    while !stop.load(Ordering::Acquire) {
+        if let Err(e) = publisher.publish_chain(chain, joint_ids) {
+            failures += 1;
+            if last_report.is_none_or(|t| t.elapsed() >= Duration::from_secs(1)) {
+                eprintln!("ibvs-sim: arm service: {e} ({failures} failures so far)");
+                last_report = Some(std::time::Instant::now());
+            }
+        }
+        std::thread::sleep(Duration::from_millis(1));
     }
 }
