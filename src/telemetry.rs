@@ -4,7 +4,28 @@
 //! It is `#[repr(C)]`, `Copy`, fixed size and free of pointers so that it can
 //! live in shared memory and be read by monitors built separately: a monitor
 //! compiled from the same source sees the same layout, and `VERSION` changes
-//! whenever the layout does.
+//! whenever the layout does. iceoryx2 matches publisher and subscriber by the
+//! type name given to `ZeroCopySend` (and the size and alignment), so that
+//! name is fixed here and carries the version: a monitor with another layout
+//! cannot open the service at all instead of misreading it.
+//!
+//! - [`Publisher`] / [`Subscriber`] (module `ipc`): the iceoryx2 ports.
+//! - [`StateSink`]: where the control loop puts each cycle's `State`
+//!   (the publisher, a CSV file, a [`VecSink`] in tests); never fails.
+//! - [`csv`]: the one CSV format for `ibvs-monitor record` and the daemon's
+//!   `--record`.
+
+pub mod csv;
+mod ipc;
+mod sink;
+
+pub use ipc::{
+    DEFAULT_MAX_SUBSCRIBERS, DEFAULT_SERVICE, DEFAULT_SUBSCRIBER_BUFFER, Publisher, Subscriber,
+    TelemetryError,
+};
+pub use sink::{StateSink, VecSink};
+
+use iceoryx2::prelude::ZeroCopySend;
 
 /// Controller mode, as published.
 #[repr(u8)]
@@ -64,7 +85,8 @@ pub mod fault {
 
 /// One control cycle, as published to monitors.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("ibvsd::telemetry::State/v1")]
 pub struct State {
     /// Layout version of this struct ([`State::VERSION`]).
     pub version: u32,
@@ -111,6 +133,11 @@ pub struct State {
 impl State {
     /// Bump whenever the layout changes.
     pub const VERSION: u32 = 1;
+
+    /// The controller mode.
+    pub fn mode(&self) -> Mode {
+        Mode::from_u8(self.mode)
+    }
 }
 
 const _: () = assert!(std::mem::size_of::<State>() == 352);
@@ -132,5 +159,12 @@ mod tests {
             assert_eq!(Mode::from_u8(m as u8), m);
         }
         assert_eq!(Mode::from_u8(200), Mode::Fault);
+    }
+
+    #[test]
+    fn shared_memory_type_name_carries_the_version() {
+        // SAFETY: reading a constant name.
+        let name = unsafe { <State as ZeroCopySend>::type_name() };
+        assert_eq!(name, format!("ibvsd::telemetry::State/v{}", State::VERSION));
     }
 }
