@@ -10,15 +10,20 @@
 //! cannot open the service at all instead of misreading it.
 //!
 //! - [`Publisher`] / [`Subscriber`] (module `ipc`): the iceoryx2 ports.
+//! - [`BackgroundPublisher`]: the publisher behind a preallocated queue on
+//!   its own thread, for callers that must not allocate (iceoryx2 0.10
+//!   allocates one small handle per sample loan).
 //! - [`StateSink`]: where the control loop puts each cycle's `State`
 //!   (the publisher, a CSV file, a [`VecSink`] in tests); never fails.
 //! - [`csv`]: the one CSV format for `ibvs-monitor record` and the daemon's
 //!   `--record`.
 
+mod background;
 pub mod csv;
 mod ipc;
 mod sink;
 
+pub use background::BackgroundPublisher;
 pub use ipc::{
     DEFAULT_MAX_SUBSCRIBERS, DEFAULT_SERVICE, DEFAULT_SUBSCRIBER_BUFFER, Publisher, Subscriber,
     TelemetryError,

@@ -9,8 +9,11 @@
 //! nothing but the (fixed) shared memory its buffer occupies. The buffer is
 //! sized in samples (default 1000 = 5 s at 200 Hz, so a VM stall of a monitor
 //! loses nothing) and the service admits ≥ 16 subscribers, far above
-//! iceoryx2's defaults (2 samples, 8 subscribers). All memory is allocated
-//! when the publisher is created; a publish is loan + copy + send.
+//! iceoryx2's defaults (2 samples, 8 subscribers). All shared memory is
+//! allocated when the publisher is created; a publish is loan + copy + send,
+//! no system call — but iceoryx2 0.10 heap-allocates one small handle per
+//! loan (see [`BackgroundPublisher`](super::BackgroundPublisher) for a
+//! caller that must not allocate).
 //!
 //! Only the publisher creates the service (settings are fixed at creation);
 //! a [`Subscriber`] opens an existing one and reports
@@ -196,6 +199,7 @@ impl Publisher {
 
     /// Publish one sample: loan a slot in shared memory, copy `s` into it,
     /// send. Never blocks; a full subscriber buffer loses its oldest sample.
+    /// One small heap allocation (iceoryx2's sample handle), freed on send.
     pub fn publish(&mut self, s: &State) -> Result<(), TelemetryError> {
         let err = |reason: String| TelemetryError::Publish {
             service: self.service.clone(),
