@@ -310,3 +310,50 @@ fn record_refuses_a_missing_service_after_wait() {
         "{err}"
     );
 }
+
+#[test]
+fn watch_prints_the_newest_sample_and_exits_on_sigint() {
+    let s = service("watch");
+    let mut p = Publisher::open(&s, 1000, 16).unwrap();
+    let mut child = monitor()
+        .args(["watch", "--service", &s, "--rate", "20", "--wait", "60"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    wait_subscribers(&p, 1);
+    let (tx, rx) = std::sync::mpsc::channel();
+    let stdout = child.stdout.take().unwrap();
+    std::thread::spawn(move || {
+        use std::io::BufRead;
+        for line in std::io::BufReader::new(stdout)
+            .lines()
+            .map_while(Result::ok)
+        {
+            if tx.send(line).is_err() {
+                break;
+            }
+        }
+    });
+    // Publish until a line showing a published sample arrives.
+    let deadline = Instant::now() + WAIT;
+    let mut k = 0;
+    let line = loop {
+        assert!(Instant::now() < deadline, "no watch line");
+        p.publish(&sample(k)).unwrap();
+        k += 1;
+        if let Ok(l) = rx.recv_timeout(Duration::from_millis(2))
+            && l.starts_with("seq")
+        {
+            break l;
+        }
+    };
+    assert!(
+        line.contains("servoing") && line.contains("|e|") && line.contains("overruns"),
+        "{line}"
+    );
+    // SAFETY: kill(2) on our own child.
+    unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGINT) };
+    let status = wait_exit(&mut child);
+    assert!(status.success(), "{status:?}");
+}
