@@ -109,12 +109,10 @@ pub enum ArmServiceError {
 }
 
 type Ipc = ipc_threadsafe::Service;
+type Factory = PortFactory<Ipc, ArmSample, ()>;
 
 /// Create-or-open the service with the settings both sides share.
-fn open_service(
-    service: &str,
-    node_name: &str,
-) -> Result<(Node<Ipc>, PortFactory<Ipc, ArmSample, ()>), ArmServiceError> {
+fn open_service(service: &str, node_name: &str) -> Result<(Node<Ipc>, Factory), ArmServiceError> {
     let name = ServiceName::new(service).map_err(|e| ArmServiceError::ServiceName {
         service: service.into(),
         reason: format!("{e:?}"),
@@ -177,7 +175,7 @@ fn transient(
 /// Field order is drop order: the port goes before its service and node.
 pub struct ArmPublisher {
     publisher: Publisher<Ipc, ArmSample, ()>,
-    _factory: PortFactory<Ipc, ArmSample, ()>,
+    _factory: Factory,
     _node: Node<Ipc>,
     service: String,
     sequence: u64,
@@ -301,7 +299,7 @@ impl ArmPublisher {
 
 struct RemoteInner {
     subscriber: Subscriber<Ipc, ArmSample, ()>,
-    _factory: PortFactory<Ipc, ArmSample, ()>,
+    _factory: Factory,
     _node: Node<Ipc>,
     latest: Option<ArmSample>,
     receive_errors: u64,
