@@ -88,3 +88,6 @@ pub trait Camera: Send {
     /// Human-readable name for logs and errors.
     fn name(&self) -> &str;
 }
+
+pub mod convert;
+pub mod v4l2;

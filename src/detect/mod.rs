@@ -52,3 +52,6 @@ pub trait KeypointDetector: Send {
     /// Detector kind for logs and telemetry.
     fn name(&self) -> &str;
 }
+
+pub mod apriltag;
+pub mod quad;
