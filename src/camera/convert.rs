@@ -192,6 +192,20 @@ pub fn resize_area(
 /// tables) into RGB. `dst` is resized to fit; returns `[width, height]`.
 pub fn mjpeg_to_rgb(jpeg: &[u8], dst: &mut Vec<u8>) -> Result<[u32; 2], ConvertError> {
     use image::ImageDecoder;
+    // zune-jpeg (behind `image`) supplies the standard tables only for
+    // frames that carry the AVI1 APP0 marker; not every camera writes it.
+    // Mark table-less frames ourselves (a 9-byte APP0 after SOI).
+    let patched;
+    let jpeg = if needs_avi1_marker(jpeg) {
+        let mut v = Vec::with_capacity(jpeg.len() + 9);
+        v.extend_from_slice(&jpeg[..2]);
+        v.extend_from_slice(&[0xff, 0xe0, 0x00, 0x07, b'A', b'V', b'I', b'1', 0]);
+        v.extend_from_slice(&jpeg[2..]);
+        patched = v;
+        &patched[..]
+    } else {
+        jpeg
+    };
     let dec = image::codecs::jpeg::JpegDecoder::new(std::io::Cursor::new(jpeg))
         .map_err(|e| ConvertError::Jpeg(e.to_string()))?;
     let (w, h) = dec.dimensions();
@@ -224,4 +238,25 @@ pub fn mjpeg_to_rgb(jpeg: &[u8], dst: &mut Vec<u8>) -> Result<[u32; 2], ConvertE
         }
     }
     Ok([w, h])
+}
+
+/// True for a JPEG with no Huffman table (DHT) before its first scan and no
+/// AVI1 marker, i.e. one that only decodes with the standard tables.
+fn needs_avi1_marker(jpeg: &[u8]) -> bool {
+    if jpeg.len() < 4 || jpeg[0] != 0xff || jpeg[1] != 0xd8 {
+        return false; // not a JPEG: let the decoder say so
+    }
+    let mut i = 2;
+    while i + 4 <= jpeg.len() && jpeg[i] == 0xff {
+        let marker = jpeg[i + 1];
+        let len = usize::from(jpeg[i + 2]) << 8 | usize::from(jpeg[i + 3]);
+        match marker {
+            0xc4 => return false,
+            0xda => return true,
+            0xe0 if jpeg.get(i + 4..i + 9) == Some(b"AVI1\0") => return false,
+            _ => {}
+        }
+        i += 2 + len;
+    }
+    false
 }
