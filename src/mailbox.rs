@@ -80,10 +80,7 @@ impl<T: Copy + Send> MailboxWriter<T> {
     pub fn publish(&mut self, value: T) {
         // SAFETY: the writer exclusively owns the back slot.
         unsafe { *self.shared.slots[self.back as usize].get() = value };
-        let old = self
-            .shared
-            .middle
-            .swap(self.back | FRESH, Ordering::AcqRel);
+        let old = self.shared.middle.swap(self.back | FRESH, Ordering::AcqRel);
         self.back = old & INDEX;
     }
 }
@@ -97,7 +94,10 @@ impl<T: Copy + Send> MailboxReader<T> {
             self.front = old & INDEX;
         }
         // SAFETY: the reader exclusively owns the front slot.
-        (unsafe { *self.shared.slots[self.front as usize].get() }, fresh)
+        (
+            unsafe { *self.shared.slots[self.front as usize].get() },
+            fresh,
+        )
     }
 
     /// The value the mailbox was created with (e.g. "no keypoints yet").

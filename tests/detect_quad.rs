@@ -25,8 +25,7 @@ fn inside(q: &[Pixel; 4], x: f64, y: f64) -> bool {
 /// A `w`×`h` frame: a quad of brightness `fg` on `bg`, 8×8 supersampled,
 /// box-blurred with radius `blur` px, Gaussian-ish noise of `noise` levels.
 fn synth(
-    w: u32,
-    h: u32,
+    [w, h]: [u32; 2],
     q: [Pixel; 4],
     fg: f64,
     bg: f64,
@@ -112,7 +111,7 @@ fn robust_is_subpixel_on_antialiased_quads() {
             } else {
                 (210.0, 90.0)
             };
-            let f = synth(320, 180, q, fg, bg, blur, noise, i as u64);
+            let f = synth([320, 180], q, fg, bg, blur, noise, i as u64);
             let d = det
                 .detect(&f)
                 .unwrap()
@@ -135,7 +134,7 @@ fn robust_is_subpixel_on_antialiased_quads() {
 fn extreme_lines_finds_corners_within_three_px() {
     let mut det = QuadDetector::new(QuadConfig::with_method(QuadMethod::ExtremeLines)).unwrap();
     for (i, q) in quads().into_iter().enumerate() {
-        let f = synth(320, 180, q, 210.0, 90.0, 0, 3.0, 10 + i as u64);
+        let f = synth([320, 180], q, 210.0, 90.0, 0, 3.0, 10 + i as u64);
         let d = det
             .detect(&f)
             .unwrap()
@@ -158,7 +157,7 @@ fn empty_scene_is_not_found() {
     for m in [QuadMethod::Robust, QuadMethod::ExtremeLines] {
         let mut det = QuadDetector::new(QuadConfig::with_method(m)).unwrap();
         let q = [[0.0, 0.0]; 4];
-        let f = synth(320, 180, q, 120.0, 120.0, 0, 2.0, 3);
+        let f = synth([320, 180], q, 120.0, 120.0, 0, 2.0, 3);
         assert!(
             det.detect(&f).unwrap().is_none(),
             "{m:?} found a quad in noise"
@@ -195,9 +194,11 @@ fn bad_frames_are_input_errors() {
 
 #[test]
 fn nonsense_config_is_refused() {
-    let mut c = QuadConfig::default();
-    c.canny_low = 80.0;
-    c.canny_high = 10.0;
+    let c = QuadConfig {
+        canny_low: 80.0,
+        canny_high: 10.0,
+        ..QuadConfig::default()
+    };
     assert!(matches!(
         QuadDetector::new(c),
         Err(DetectError::Load { .. })

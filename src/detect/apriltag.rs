@@ -98,7 +98,7 @@ impl AprilTagDetector {
         if !(cfg.decimation.is_finite() && cfg.decimation >= 1.0) {
             return Err(load(format!("decimation {} must be >= 1", cfg.decimation)));
         }
-        if !(cfg.sigma.is_finite() && cfg.sigma >= 0.0) || !cfg.min_margin.is_finite() {
+        if !(cfg.sigma.is_finite() && cfg.sigma >= 0.0 && cfg.min_margin.is_finite()) {
             return Err(load(
                 "sigma and min_margin must be finite, sigma >= 0".into(),
             ));
