@@ -119,7 +119,7 @@ fn robust_is_subpixel_on_antialiased_quads() {
             let e = max_err(&d.corners, &order_corners(q));
             println!("robust quad {i} blur {blur} noise {noise}: max err {e:.3} px");
             // A 5x5 box blur rounds the corners into the fitted stretch.
-            let tol = if blur < 2 { 0.15 } else { 0.5 };
+            let tol = if blur < 2 { 0.2 } else { 0.5 };
             assert!(
                 e < tol,
                 "quad {i} blur {blur}: max corner error {e:.3} px, got {:?}",

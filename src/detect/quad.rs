@@ -165,7 +165,7 @@ impl KeypointDetector for QuadDetector {
         let gray = to_gray(frame, self.name, std::mem::take(&mut self.gray))?;
         let found = match self.cfg.method {
             QuadMethod::ExtremeLines => extreme_lines(&gray, &self.cfg),
-            QuadMethod::Robust => robust(&gray, &self.cfg),
+            QuadMethod::Robust => robust(&gray, &warmth(frame), &self.cfg),
         };
         self.gray = gray.into_raw();
         Ok(found.map(|(corners, scores)| Detection { corners, scores }))
@@ -282,39 +282,77 @@ struct Candidate {
     score: f64,
 }
 
-fn robust(gray: &GrayImage, cfg: &QuadConfig) -> Option<Found> {
+/// A colour channel for candidates: how much warmer (red over blue) a pixel
+/// is than neutral, amplified. Tea-bag paper is beige; on a grey table of
+/// nearly the same brightness it stands out here and not in luma.
+fn warmth(frame: &Frame) -> GrayImage {
+    let raw = frame
+        .rgb
+        .chunks_exact(3)
+        .map(|p| (128 + 2 * (i32::from(p[0]) - i32::from(p[2]))).clamp(0, 255) as u8)
+        .collect();
+    GrayImage::from_raw(frame.width, frame.height, raw).unwrap_or_default()
+}
+
+fn robust(gray: &GrayImage, warm: &GrayImage, cfg: &QuadConfig) -> Option<Found> {
     let (w, h) = (gray.width() as i32, gray.height() as i32);
     let mut cands: Vec<Candidate> = Vec::new();
-
-    // Regions by global threshold, both polarities (bag lighter or darker
-    // than the table).
-    let level = imageproc::contrast::otsu_level(gray);
-    for ty in [
-        imageproc::contrast::ThresholdType::Binary,
-        imageproc::contrast::ThresholdType::BinaryInverted,
-    ] {
-        let bin = imageproc::contrast::threshold(gray, level, ty);
-        let bin = imageproc::morphology::open(&bin, imageproc::distance_transform::Norm::LInf, 1);
-        collect(&bin, BorderType::Outer, w, h, cfg, &mut cands);
+    candidates(gray, w, h, cfg, &mut cands);
+    // Again on a smoothed copy: on speckled tables (terrazzo, cloth) the
+    // speckles' edges link into one net with the bag's, and the bag's
+    // region leaks into the table's bright speckles; blurred, the bag stays
+    // a uniform blob while the speckles average out.
+    let smooth = imageproc::filter::gaussian_blur_f32(gray, 2.0);
+    candidates(&smooth, w, h, cfg, &mut cands);
+    if warm.dimensions() == gray.dimensions() {
+        let warm = imageproc::filter::gaussian_blur_f32(warm, 1.5);
+        candidates(&warm, w, h, cfg, &mut cands);
     }
-    // Insides of closed edge loops: survive shadows and low contrast where
-    // a global threshold splits the bag.
-    let edges = imageproc::edges::canny(gray, cfg.canny_low, cfg.canny_high);
-    let edges = imageproc::morphology::dilate(&edges, imageproc::distance_transform::Norm::LInf, 1);
-    let inside = imageproc::contrast::threshold(
-        &edges,
-        0,
-        imageproc::contrast::ThresholdType::BinaryInverted,
-    );
-    collect(&inside, BorderType::Outer, w, h, cfg, &mut cands);
-
-    let best = cands
-        .into_iter()
-        .max_by(|a, b| a.score.total_cmp(&b.score))?;
-    let (quad, scores) = refine(gray, best.quad, cfg)?;
-    if !area_ok(&quad, gray, cfg) || !is_convex(&quad) {
-        return None;
+    // Local thresholds (brighter / darker than the surrounding mean) on the
+    // smoothed copy: immune to the lighting gradient and vignetting that
+    // let a global level join the bag to a bright patch of table.
+    let mut inverted = smooth.clone();
+    image::imageops::invert(&mut inverted);
+    for img in [&smooth, &inverted] {
+        for radius in [12, 24] {
+            let bin = imageproc::contrast::adaptive_threshold(img, radius, -4);
+            let bin =
+                imageproc::morphology::open(&bin, imageproc::distance_transform::Norm::LInf, 1);
+            collect(&bin, BorderType::Outer, w, h, cfg, &mut cands);
+        }
     }
+
+    // Refine the candidates (best shapes first, duplicates skipped) and
+    // keep the one whose sides are best supported by image edges.
+    cands.sort_by(|a, b| b.score.total_cmp(&a.score));
+    let mut tried: Vec<[Pixel; 4]> = Vec::new();
+    let mut best: Option<([Pixel; 4], [f32; 4], f64)> = None;
+    for c in cands.iter().take(32) {
+        let dup = tried.iter().any(|t| {
+            let mut t = *t;
+            // Same quad up to the cyclic order of its corners.
+            (0..4).any(|_| {
+                t.rotate_left(1);
+                (0..4).all(|i| (t[i][0] - c.quad[i][0]).hypot(t[i][1] - c.quad[i][1]) < 3.0)
+            })
+        });
+        if dup {
+            continue;
+        }
+        tried.push(c.quad);
+        let Some((quad, scores)) = refine(gray, c.quad, cfg) else {
+            continue;
+        };
+        if !area_ok(&quad, gray, cfg) || !is_convex(&quad) {
+            continue;
+        }
+        let support = scores.iter().map(|&s| f64::from(s)).sum::<f64>() / 4.0;
+        let score = c.score * support * support;
+        if best.as_ref().is_none_or(|b| score > b.2) {
+            best = Some((quad, scores, score));
+        }
+    }
+    let (quad, scores, _) = best?;
     let ordered = order_corners(quad);
     // Carry the scores along with their corners through the reordering.
     let scores = std::array::from_fn(|i| {
@@ -322,6 +360,65 @@ fn robust(gray: &GrayImage, cfg: &QuadConfig) -> Option<Found> {
         scores[k]
     });
     Some((ordered, scores))
+}
+
+/// Region and edge-loop candidates of one image (see [`robust`]).
+fn candidates(gray: &GrayImage, w: i32, h: i32, cfg: &QuadConfig, cands: &mut Vec<Candidate>) {
+    use imageproc::contrast::{ThresholdType, threshold};
+    use imageproc::distance_transform::Norm;
+
+    // Regions by global thresholds, both polarities (bag lighter or darker
+    // than the table): Otsu, and levels that cut off the brightest or
+    // darkest few percent, for a small bag on a large table whose own
+    // shading dominates Otsu's histogram split.
+    let mut hist = [0usize; 256];
+    for &v in gray.as_raw() {
+        hist[usize::from(v)] += 1;
+    }
+    let total = gray.as_raw().len();
+    let percentile = |p: f64| -> u8 {
+        let target = (p * total as f64) as usize;
+        let mut acc = 0;
+        for (v, &n) in hist.iter().enumerate() {
+            acc += n;
+            if acc > target {
+                return v as u8;
+            }
+        }
+        255
+    };
+    let otsu = imageproc::contrast::otsu_level(gray);
+    let mut levels: Vec<(u8, ThresholdType)> = vec![
+        (otsu, ThresholdType::Binary),
+        (otsu, ThresholdType::BinaryInverted),
+    ];
+    for p in [0.90, 0.95, 0.98] {
+        levels.push((percentile(p), ThresholdType::Binary));
+    }
+    for p in [0.02, 0.05, 0.10] {
+        levels.push((percentile(p), ThresholdType::BinaryInverted));
+    }
+    levels.dedup_by_key(|(l, t)| (*l, matches!(t, ThresholdType::Binary)));
+    for (level, ty) in levels {
+        let bin = threshold(gray, level, ty);
+        // Opening cuts speckle bridges (radius 1) and the bag's string,
+        // which would join the bag to its tag (radius 2).
+        let mut bin = imageproc::morphology::open(&bin, Norm::LInf, 1);
+        collect(&bin, BorderType::Outer, w, h, cfg, cands);
+        imageproc::morphology::open_mut(&mut bin, Norm::LInf, 2);
+        collect(&bin, BorderType::Outer, w, h, cfg, cands);
+    }
+    // Edges at three sensitivities: the outline of each edge blob (a
+    // textured bag is one blob of edges whose outer border is its outline)
+    // and the insides of closed edge loops (survive shadows and low
+    // contrast where a global threshold splits the bag).
+    for k in [1.0, 2.0, 3.5] {
+        let edges = imageproc::edges::canny(gray, k * cfg.canny_low, k * cfg.canny_high);
+        let edges = imageproc::morphology::dilate(&edges, Norm::LInf, 1);
+        collect(&edges, BorderType::Outer, w, h, cfg, cands);
+        let inside = threshold(&edges, 0, ThresholdType::BinaryInverted);
+        collect(&inside, BorderType::Outer, w, h, cfg, cands);
+    }
 }
 
 /// Turn the contours of a binary image into quadrilateral candidates.
@@ -537,69 +634,110 @@ fn fit_line(pts: &[(Pixel, f64)]) -> Option<Line> {
     })
 }
 
-/// Edge points of one side: for samples along the side, the position of the
-/// largest directional derivative along the normal (with the side's
-/// dominant sign), refined by a parabola through its neighbours.
-fn edge_points(g: &GrayImage, a: Pixel, b: Pixel, line: &Line, radius: f64) -> Vec<(Pixel, f64)> {
+/// Edge points of one side. For samples along the side, the derivative of
+/// the image along the outward normal is scanned from `inner` px inside to
+/// `outer` px outside the current line; the *outermost* significant peak
+/// (at least 35 % of the profile's strongest and above a noise floor) is
+/// taken, because the bag's outline is its outermost edge: the paper seal
+/// between the tea and the table is often fainter than the tea's own edge.
+/// The position is the centroid of the same-signed derivative around the
+/// peak (unbiased for a symmetric blur, unlike a parabola on the
+/// piecewise-linear profile of a sharp edge).
+fn edge_points(
+    g: &GrayImage,
+    a: Pixel,
+    b: Pixel,
+    line: &Line,
+    out_n: Pixel,
+    [inner, outer]: [f64; 2],
+) -> [Vec<(Pixel, f64)>; 2] {
+    const FLOOR: f64 = 6.0; // gray levels per px
     let d = [b[0] - a[0], b[1] - a[1]];
     let len = d[0].hypot(d[1]);
-    let n = line.n;
+    let n = out_n;
     let step = 0.25;
-    let ns = (radius / step).round() as i32;
-    let mut raw: Vec<(Pixel, f64)> = Vec::new();
+    let (n_in, n_out) = ((inner / step).round() as i32, (outer / step).round() as i32);
+    let mut strong: Vec<(Pixel, f64)> = Vec::new();
+    let mut outer_pts: Vec<(Pixel, f64)> = Vec::new();
     let samples = (len.floor() as usize).max(6);
     for k in 0..=samples {
         let t = 0.12 + 0.76 * k as f64 / samples as f64;
         let p0 = [a[0] + t * d[0], a[1] + t * d[1]];
         // Project onto the current line so the search is centred on it.
-        let off = n[0] * p0[0] + n[1] * p0[1] - line.c;
-        let p0 = [p0[0] - off * n[0], p0[1] - off * n[1]];
-        let prof: Vec<f64> = (-ns - 2..=ns + 2)
+        let off = line.n[0] * p0[0] + line.n[1] * p0[1] - line.c;
+        let p0 = [p0[0] - off * line.n[0], p0[1] - off * line.n[1]];
+        let prof: Vec<f64> = (-n_in - 2..=n_out + 2)
             .map(|i| {
                 let s = f64::from(i) * step;
                 sample(g, p0[0] + s * n[0], p0[1] + s * n[1])
             })
             .collect();
-        // Derivative over ±0.5 px (two steps each way).
+        // Derivative over ±0.5 px (two steps each way); der[i] is at
+        // s = (i - n_in) * step.
         let der: Vec<f64> = (2..prof.len() - 2)
             .map(|i| (prof[i + 2] - prof[i - 2]) / (4.0 * step))
             .collect();
-        let Some((imax, &gmax)) = der
-            .iter()
-            .enumerate()
-            .max_by(|x, y| x.1.abs().total_cmp(&y.1.abs()))
-        else {
+        let gmax = der.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let thr = (0.5 * gmax).max(FLOOR);
+        let Some(ipk) = (1..der.len() - 1).rev().find(|&i| {
+            let v = der[i].abs();
+            v >= thr && v >= der[i - 1].abs() && v >= der[i + 1].abs()
+        }) else {
             continue;
         };
-        // Sub-sample position: centroid of the same-signed derivative within
-        // ±3 px of the peak. (A parabola through the peak is biased on the
-        // piecewise-linear profile of a sharp edge; the centroid is where
-        // the profile crosses its mid-level, unbiased for a symmetric blur.)
-        let win = (3.0 / step) as usize;
-        let (lo, hi) = (imax.saturating_sub(win), (imax + win).min(der.len() - 1));
-        let (mut sw, mut sws) = (0.0, 0.0);
-        for (i, &dv) in der.iter().enumerate().take(hi + 1).skip(lo) {
-            let v = dv * gmax.signum();
-            if v > 0.0 {
-                sw += v;
-                sws += v * i as f64;
+        let istrong = (0..der.len())
+            .max_by(|&x, &y| der[x].abs().total_cmp(&der[y].abs()))
+            .unwrap_or(ipk);
+        for (ip, out) in [(istrong, &mut strong), (ipk, &mut outer_pts)] {
+            if let Some(s) = peak_centroid(&der, ip, step) {
+                let s = s - f64::from(n_in) * step;
+                out.push(([p0[0] + s * n[0], p0[1] + s * n[1]], der[ip].abs()));
             }
         }
-        if sw <= 0.0 {
-            continue;
-        }
-        let s = (sws / sw - ns as f64) * step;
-        raw.push(([p0[0] + s * n[0], p0[1] + s * n[1]], gmax));
     }
-    // Keep the dominant polarity: the bag's edge has one sign along a side.
-    let pos: f64 = raw.iter().filter(|(_, g)| *g > 0.0).map(|(_, g)| g).sum();
-    let neg: f64 = raw.iter().filter(|(_, g)| *g < 0.0).map(|(_, g)| -g).sum();
-    let sign = if pos >= neg { 1.0 } else { -1.0 };
-    let peak = raw.iter().map(|(_, g)| g * sign).fold(0.0, f64::max);
-    raw.into_iter()
-        .filter(|(_, gv)| gv * sign > 0.25 * peak)
-        .map(|(p, gv)| (p, gv.abs()))
-        .collect()
+    [strong, outer_pts]
+}
+
+/// Centroid (in profile units × `step`) of the same-signed derivative
+/// within ±1.5 px of peak `ip`.
+fn peak_centroid(der: &[f64], ip: usize, step: f64) -> Option<f64> {
+    let sign = der[ip].signum();
+    let win = (1.5 / step) as usize;
+    let (lo, hi) = (ip.saturating_sub(win), (ip + win).min(der.len() - 1));
+    let (mut sw, mut sws) = (0.0, 0.0);
+    for (i, &dv) in der.iter().enumerate().take(hi + 1).skip(lo) {
+        let v = dv * sign;
+        if v > 0.0 {
+            sw += v;
+            sws += v * i as f64;
+        }
+    }
+    (sw > 0.0).then(|| sws / sw * step)
+}
+
+/// Line fit with iterative outlier rejection (texture, the bag's string,
+/// shadow borders): refit on points within max(0.6 px, 2.5 MAD) of the last
+/// line, a few rounds. Returns the line and how many points lie within
+/// 0.75 px of it.
+fn robust_fit(pts: &[(Pixel, f64)]) -> Option<(Line, usize)> {
+    let mut line = fit_line(pts)?;
+    let dist = |l: &Line, p: &Pixel| (l.n[0] * p[0] + l.n[1] * p[1] - l.c).abs();
+    for _ in 0..4 {
+        let mut r: Vec<f64> = pts.iter().map(|(p, _)| dist(&line, p)).collect();
+        r.sort_by(f64::total_cmp);
+        let tol = (2.5 * 1.4826 * r[r.len() / 2]).max(0.6);
+        let inl: Vec<(Pixel, f64)> = pts
+            .iter()
+            .copied()
+            .filter(|(p, _)| dist(&line, p) < tol)
+            .collect();
+        match fit_line(&inl) {
+            Some(l) => line = l,
+            None => break,
+        }
+    }
+    let n = pts.iter().filter(|(p, _)| dist(&line, p) < 0.75).count();
+    Some((line, n))
 }
 
 /// Refine a rough quadrilateral to sub-pixel corners; scores are the
@@ -613,23 +751,41 @@ fn refine(g: &GrayImage, quad: [Pixel; 4], cfg: &QuadConfig) -> Option<([Pixel; 
     ];
     let mut support = [0.0f64; 4];
     let mut corners = quad;
-    for radius in [cfg.search_px, (0.75 * cfg.search_px).max(3.0)] {
+    let centre = [
+        quad.iter().map(|p| p[0]).sum::<f64>() / 4.0,
+        quad.iter().map(|p| p[1]).sum::<f64>() / 4.0,
+    ];
+    // First a wide search, mostly outwards (a candidate from a threshold or
+    // an inner region lies inside the outline), then a narrow one.
+    for radius in [[cfg.search_px, 2.0 * cfg.search_px], [2.0, 2.0]] {
         for s in 0..4 {
             let (a, b) = (corners[s], corners[(s + 1) % 4]);
-            let pts = edge_points(g, a, b, &lines[s], radius);
+            let l = &lines[s];
+            // Outward normal: pointing away from the quad's centre.
+            let inward = l.n[0] * centre[0] + l.n[1] * centre[1] - l.c > 0.0;
+            let out_n = if inward { [-l.n[0], -l.n[1]] } else { l.n };
+            let [strong, outermost] = edge_points(g, a, b, l, out_n, radius);
             let expected = (a[0] - b[0]).hypot(a[1] - b[1]).floor().max(6.0) + 1.0;
-            let Some(first) = fit_line(&pts) else {
-                continue;
+            // Two hypotheses: the strongest edge, and the outermost one (the
+            // paper seal's faint outline beyond the tea's edge). The outer
+            // one wins when it is about as consistent a line; texture
+            // outside the bag gives scattered outermost peaks and loses.
+            let fa = robust_fit(&strong);
+            let fb = robust_fit(&outermost);
+            let pick = match (fa, fb) {
+                (Some(a), Some(b))
+                    if b.1 as f64 >= 0.85 * a.1 as f64 && b.1 as f64 >= 0.6 * expected =>
+                {
+                    Some(b)
+                }
+                (Some(a), _) => Some(a),
+                (None, b) => b,
             };
-            // One pass of outlier rejection (texture, shadow borders).
-            let inl: Vec<(Pixel, f64)> = pts
-                .iter()
-                .copied()
-                .filter(|(p, _)| (first.n[0] * p[0] + first.n[1] * p[1] - first.c).abs() < 0.75)
-                .collect();
-            if let Some(l) = fit_line(&inl) {
-                lines[s] = l;
-                support[s] = inl.len() as f64 / expected;
+            if let Some((line, n)) = pick {
+                if n >= 3 {
+                    lines[s] = line;
+                    support[s] = n as f64 / expected;
+                }
             }
         }
         let mut next = corners;
@@ -638,7 +794,7 @@ fn refine(g: &GrayImage, quad: [Pixel; 4], cfg: &QuadConfig) -> Option<([Pixel; 
             let p = lines[(i + 3) % 4].intersect(&lines[i])?;
             // A refined corner far from the rough one means a side locked
             // onto some other edge.
-            if (p[0] - quad[i][0]).hypot(p[1] - quad[i][1]) > 2.0 * cfg.search_px + 2.0 {
+            if (p[0] - quad[i][0]).hypot(p[1] - quad[i][1]) > 3.0 * cfg.search_px + 2.0 {
                 return None;
             }
             next[i] = p;
