@@ -679,12 +679,13 @@ fn edge_points(
             .collect();
         let gmax = der.iter().fold(0.0f64, |m, v| m.max(v.abs()));
         let thr = (0.5 * gmax).max(FLOOR);
-        let Some(ipk) = (1..der.len() - 1).rev().find(|&i| {
-            let v = der[i].abs();
-            v >= thr && v >= der[i - 1].abs() && v >= der[i + 1].abs()
-        }) else {
+        let Some(mut ipk) = (0..der.len()).rev().find(|&i| der[i].abs() >= thr) else {
             continue;
         };
+        // Climb to the top of that outermost edge.
+        while ipk > 0 && der[ipk - 1] * der[ipk] > 0.0 && der[ipk - 1].abs() > der[ipk].abs() {
+            ipk -= 1;
+        }
         let istrong = (0..der.len())
             .max_by(|&x, &y| der[x].abs().total_cmp(&der[y].abs()))
             .unwrap_or(ipk);
@@ -698,19 +699,27 @@ fn edge_points(
     [strong, outer_pts]
 }
 
-/// Centroid (in profile units × `step`) of the same-signed derivative
-/// within ±1.5 px of peak `ip`.
+/// Centroid (in profile units × `step`) of the run of same-signed
+/// derivative around peak `ip` that stays above a fifth of the peak: one
+/// blurred edge is one run (its centre is the edge, however wide the blur),
+/// while two edges a few pixels apart (seal and tea) are two runs.
 fn peak_centroid(der: &[f64], ip: usize, step: f64) -> Option<f64> {
     let sign = der[ip].signum();
-    let win = (1.5 / step) as usize;
-    let (lo, hi) = (ip.saturating_sub(win), (ip + win).min(der.len() - 1));
+    let floor = 0.2 * der[ip].abs();
+    let keep = |i: usize| der[i] * sign > floor;
+    let mut lo = ip;
+    while lo > 0 && keep(lo - 1) {
+        lo -= 1;
+    }
+    let mut hi = ip;
+    while hi + 1 < der.len() && keep(hi + 1) {
+        hi += 1;
+    }
     let (mut sw, mut sws) = (0.0, 0.0);
     for (i, &dv) in der.iter().enumerate().take(hi + 1).skip(lo) {
-        let v = dv * sign;
-        if v > 0.0 {
-            sw += v;
-            sws += v * i as f64;
-        }
+        let v = dv * sign - floor;
+        sw += v;
+        sws += v * i as f64;
     }
     (sw > 0.0).then(|| sws / sw * step)
 }
@@ -756,8 +765,11 @@ fn refine(g: &GrayImage, quad: [Pixel; 4], cfg: &QuadConfig) -> Option<([Pixel; 
         quad.iter().map(|p| p[1]).sum::<f64>() / 4.0,
     ];
     // First a wide search, mostly outwards (a candidate from a threshold or
-    // an inner region lies inside the outline), then a narrow one.
-    for radius in [[cfg.search_px, 2.0 * cfg.search_px], [2.0, 2.0]] {
+    // an inner region lies inside the outline), then a narrow polish.
+    for (pass, radius) in [[cfg.search_px, 2.0 * cfg.search_px], [1.5, 1.5]]
+        .into_iter()
+        .enumerate()
+    {
         for s in 0..4 {
             let (a, b) = (corners[s], corners[(s + 1) % 4]);
             let l = &lines[s];
@@ -771,7 +783,14 @@ fn refine(g: &GrayImage, quad: [Pixel; 4], cfg: &QuadConfig) -> Option<([Pixel; 
             // one wins when it is about as consistent a line; texture
             // outside the bag gives scattered outermost peaks and loses.
             let fa = robust_fit(&strong);
-            let fb = robust_fit(&outermost);
+            // Only the wide first pass looks for an outer outline; the
+            // polishing pass stays on the strongest edge next to the line
+            // (else it would creep out onto the contact shadow).
+            let fb = if pass == 0 {
+                robust_fit(&outermost)
+            } else {
+                None
+            };
             let pick = match (fa, fb) {
                 (Some(a), Some(b))
                     if b.1 as f64 >= 0.85 * a.1 as f64 && b.1 as f64 >= 0.6 * expected =>
