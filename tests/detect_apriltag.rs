@@ -140,3 +140,47 @@ fn bad_frames_and_configs_are_errors() {
         );
     }
 }
+
+/// The renderer's four-tag variant (table, lighting, noise, perspective):
+/// centres within 1 px of its ground truth.
+#[test]
+fn centres_within_a_pixel_on_rendered_four_tag_scenes() {
+    use ibvs_sim::render::{Intrinsics, Ranges, SceneParams, Target, look_at_pose, render_once};
+    let k = Intrinsics::zed_mini_320x180();
+    let mut det = AprilTagDetector::new(AprilTagConfig::default()).unwrap();
+    let mut worst = 0.0f64;
+    for (seed, tilt, roll) in [
+        (1u64, 0.0, 0.0),
+        (2, 0.2, 0.3),
+        (3, 0.35, -0.5),
+        (4, 0.1, 1.2),
+    ] {
+        let scene = SceneParams::random(seed, &Ranges::clean()).with_apriltags(0.05, 0.02);
+        let Target::AprilTags(t) = &scene.target else {
+            unreachable!()
+        };
+        let aim = [t.center[0], t.center[1], 0.0];
+        let pose = look_at_pose(aim, 0.18, tilt, std::f64::consts::PI, roll);
+        let (rgb, gt) = render_once(&scene, k, &pose).unwrap();
+        assert!(gt.all_in_image(), "seed {seed}: {:?}", gt.corners);
+        let f = Frame {
+            width: k.width,
+            height: k.height,
+            rgb,
+            ..Frame::default()
+        };
+        let d = det
+            .detect(&f)
+            .unwrap()
+            .unwrap_or_else(|| panic!("seed {seed}: tags not found"));
+        for (got, want) in d.corners.iter().zip(&gt.corners) {
+            let e = (got[0] - want[0]).hypot(got[1] - want[1]);
+            worst = worst.max(e);
+            assert!(
+                e < 1.0,
+                "seed {seed}: centre {got:?} vs {want:?}: {e:.3} px"
+            );
+        }
+    }
+    println!("rendered four-tag scenes: worst centre error {worst:.3} px");
+}
