@@ -30,7 +30,11 @@ fn contact_sheet() {
         for y in 0..h {
             for x in 0..w {
                 let p = &buf[3 * (y * w + x)..3 * (y * w + x) + 3];
-                sheet.put_pixel((ox + x) as u32, (oy + y) as u32, image::Rgb([p[0], p[1], p[2]]));
+                sheet.put_pixel(
+                    (ox + x) as u32,
+                    (oy + y) as u32,
+                    image::Rgb([p[0], p[1], p[2]]),
+                );
             }
         }
     }

@@ -99,9 +99,16 @@ fn ground_truth_matches_independent_projection() {
         // Contract order: corner 1 has the smallest u + v, then clockwise
         // (positive cross product with y down).
         let s: Vec<f64> = gt.corners.iter().map(|c| c[0] + c[1]).collect();
-        assert!(s[1..].iter().all(|&v| v >= s[0]), "scene {i}: corner 1 not min u+v");
+        assert!(
+            s[1..].iter().all(|&v| v >= s[0]),
+            "scene {i}: corner 1 not min u+v"
+        );
         for n in 0..4 {
-            let (a, b, c) = (gt.corners[n], gt.corners[(n + 1) % 4], gt.corners[(n + 2) % 4]);
+            let (a, b, c) = (
+                gt.corners[n],
+                gt.corners[(n + 1) % 4],
+                gt.corners[(n + 2) % 4],
+            );
             let cross = (b[0] - a[0]) * (c[1] - b[1]) - (b[1] - a[1]) * (c[0] - b[0]);
             assert!(cross > 0.0, "scene {i}: not clockwise in the image");
         }
@@ -131,7 +138,12 @@ fn rendered_edges_sit_on_the_projected_edges() {
     let k = Intrinsics::zed_mini_720p().scaled(0.5); // 640 × 360
     let mut renderer = Renderer::new(k, Distortion::default()).unwrap();
     let mut worst: f64 = 0.0;
-    for (yaw, tilt, roll) in [(0.0, 0.0, 0.0), (0.12, 0.2, 0.05), (-0.2, 0.35, -0.1), (0.05, 0.0, 0.3)] {
+    for (yaw, tilt, roll) in [
+        (0.0, 0.0, 0.0),
+        (0.12, 0.2, 0.05),
+        (-0.2, 0.35, -0.1),
+        (0.05, 0.0, 0.3),
+    ] {
         let p = plain_scene(yaw);
         let scene = Scene::new(&p).unwrap();
         let pose = look_at_pose([0.27, 0.0, 0.0], 0.2, tilt, std::f64::consts::PI, roll);
@@ -140,24 +152,50 @@ fn rendered_edges_sit_on_the_projected_edges() {
             .render(&scene, &pose, &FrameOptions::default(), &mut buf)
             .unwrap();
         // Scan rows between the top and bottom corners, away from them.
-        let v_top = gt.corners.iter().map(|c| c[1]).fold(f64::MIN, f64::max).min(gt.corners[0][1].max(gt.corners[1][1]));
+        let v_top = gt
+            .corners
+            .iter()
+            .map(|c| c[1])
+            .fold(f64::MIN, f64::max)
+            .min(gt.corners[0][1].max(gt.corners[1][1]));
         let v_bot = gt.corners[2][1].min(gt.corners[3][1]);
-        for j in [(v_top + 8.0) as usize, ((v_top + v_bot) / 2.0) as usize, (v_bot - 8.0) as usize] {
+        for j in [
+            (v_top + 8.0) as usize,
+            ((v_top + v_bot) / 2.0) as usize,
+            (v_bot - 8.0) as usize,
+        ] {
             let v = j as f64 + 0.5;
-            let row: Vec<f64> = (0..640).map(|i| srgb_to_linear(buf[3 * (j * 640 + i) + 1])).collect();
+            let row: Vec<f64> = (0..640)
+                .map(|i| srgb_to_linear(buf[3 * (j * 640 + i) + 1]))
+                .collect();
             // Left edge: segment corner 4 (BL) → corner 1 (TL); right: 2 → 3.
             let at = |a: [f64; 2], b: [f64; 2]| a[0] + (b[0] - a[0]) * (v - a[1]) / (b[1] - a[1]);
-            let (ul, ur) = (at(gt.corners[3], gt.corners[0]), at(gt.corners[1], gt.corners[2]));
+            let (ul, ur) = (
+                at(gt.corners[3], gt.corners[0]),
+                at(gt.corners[1], gt.corners[2]),
+            );
             let c = ((ul + ur) / 2.0) as usize;
             let lo = row[(ul - 15.0) as usize];
             // Bag level: the seal border next to the edge (the crimp varies a few %).
-            let hi_l = row[(ul + 3.0) as usize..(ul + 6.0) as usize].iter().sum::<f64>() / 3.0;
-            let hi_r = row[(ur - 6.0) as usize..(ur - 3.0) as usize].iter().sum::<f64>() / 3.0;
+            let hi_l = row[(ul + 3.0) as usize..(ul + 6.0) as usize]
+                .iter()
+                .sum::<f64>()
+                / 3.0;
+            let hi_r = row[(ur - 6.0) as usize..(ur - 3.0) as usize]
+                .iter()
+                .sum::<f64>()
+                / 3.0;
             let el = crossing(&row, c, (ul - 15.0) as usize, lo, hi_l);
             let er = crossing(&row, c, (ur + 15.0) as usize, lo, hi_r);
             worst = worst.max((el - ul).abs()).max((er - ur).abs());
-            assert!((el - ul).abs() < 0.25, "yaw {yaw}: left edge at {el}, projected {ul}");
-            assert!((er - ur).abs() < 0.25, "yaw {yaw}: right edge at {er}, projected {ur}");
+            assert!(
+                (el - ul).abs() < 0.25,
+                "yaw {yaw}: left edge at {el}, projected {ul}"
+            );
+            assert!(
+                (er - ur).abs() < 0.25,
+                "yaw {yaw}: right edge at {er}, projected {ur}"
+            );
         }
     }
     eprintln!("worst edge offset {worst:.3} px");
@@ -202,7 +240,11 @@ fn downscaled_720p_matches_180p() {
                     }
                 }
                 let lin = acc / 16.0;
-                let s = if lin <= 0.0031308 { 12.92 * lin } else { 1.055 * lin.powf(1.0 / 2.4) - 0.055 };
+                let s = if lin <= 0.0031308 {
+                    12.92 * lin
+                } else {
+                    1.055 * lin.powf(1.0 / 2.4) - 0.055
+                };
                 sum += (s * 255.0 - f64::from(small[3 * (j * 320 + i) + c])).abs();
             }
         }
@@ -227,7 +269,9 @@ fn distortion_moves_ground_truth_consistently() {
     let scene = Scene::new(&p).unwrap();
     let pose = look_at_pose([0.27, 0.0, 0.0], 0.15, 0.3, 3.0, 0.0);
     let mut buf = vec![0u8; 3 * 320 * 180];
-    let gt = r.render(&scene, &pose, &FrameOptions::default(), &mut buf).unwrap();
+    let gt = r
+        .render(&scene, &pose, &FrameOptions::default(), &mut buf)
+        .unwrap();
     // The pixel at each ground-truth corner, pushed 2 px towards the bag's
     // centre, is bag (bright); 2 px away from it is table (dark).
     let cu = gt.corners.iter().map(|c| c[0]).sum::<f64>() / 4.0;
@@ -250,7 +294,12 @@ fn bad_buffer_and_bad_scene_are_errors() {
     let scene = Scene::new(&SceneParams::default_scene()).unwrap();
     let mut small = vec![0u8; 10];
     let e = r
-        .render(&scene, &look_at_pose([0.27, 0.0, 0.0], 0.2, 0.0, 0.0, 0.0), &FrameOptions::default(), &mut small)
+        .render(
+            &scene,
+            &look_at_pose([0.27, 0.0, 0.0], 0.2, 0.0, 0.0, 0.0),
+            &FrameOptions::default(),
+            &mut small,
+        )
         .unwrap_err();
     assert!(e.to_string().contains("10 bytes"), "{e}");
     let mut p = SceneParams::default_scene();
@@ -265,15 +314,38 @@ fn bad_buffer_and_bad_scene_are_errors() {
 #[test]
 fn same_seed_same_image_and_frames_differ_by_noise_only() {
     let p = SceneParams::random(77, &Ranges::default());
-    let (a, _) = ibvs_sim::render::render_once(&p, Intrinsics::zed_mini_320x180(), &look_at_pose([0.27, 0.0, 0.0], 0.25, 0.2, 3.0, 0.0)).unwrap();
-    let (b, _) = ibvs_sim::render::render_once(&p, Intrinsics::zed_mini_320x180(), &look_at_pose([0.27, 0.0, 0.0], 0.25, 0.2, 3.0, 0.0)).unwrap();
+    let (a, _) = ibvs_sim::render::render_once(
+        &p,
+        Intrinsics::zed_mini_320x180(),
+        &look_at_pose([0.27, 0.0, 0.0], 0.25, 0.2, 3.0, 0.0),
+    )
+    .unwrap();
+    let (b, _) = ibvs_sim::render::render_once(
+        &p,
+        Intrinsics::zed_mini_320x180(),
+        &look_at_pose([0.27, 0.0, 0.0], 0.25, 0.2, 3.0, 0.0),
+    )
+    .unwrap();
     assert_eq!(a, b, "reproducible from the seed");
     let scene = Scene::new(&p).unwrap();
     let mut r = Renderer::new(Intrinsics::zed_mini_320x180(), Distortion::default()).unwrap();
     let mut c = vec![0u8; a.len()];
-    r.render(&scene, &look_at_pose([0.27, 0.0, 0.0], 0.25, 0.2, 3.0, 0.0), &FrameOptions { frame_index: 1, motion: None }, &mut c)
-        .unwrap();
-    let mad: f64 = a.iter().zip(&c).map(|(x, y)| (f64::from(*x) - f64::from(*y)).abs()).sum::<f64>() / a.len() as f64;
+    r.render(
+        &scene,
+        &look_at_pose([0.27, 0.0, 0.0], 0.25, 0.2, 3.0, 0.0),
+        &FrameOptions {
+            frame_index: 1,
+            motion: None,
+        },
+        &mut c,
+    )
+    .unwrap();
+    let mad: f64 = a
+        .iter()
+        .zip(&c)
+        .map(|(x, y)| (f64::from(*x) - f64::from(*y)).abs())
+        .sum::<f64>()
+        / a.len() as f64;
     assert!(mad > 0.2 && mad < 8.0, "frame noise differs: {mad}");
 }
 
@@ -286,14 +358,28 @@ fn motion_blur_smears_edges() {
     let pose = look_at_pose([0.27, 0.0, 0.0], 0.2, 0.0, 3.14159, 0.0);
     let mut sharp = vec![0u8; 3 * 320 * 180];
     let mut blur = sharp.clone();
-    r.render(&scene, &pose, &FrameOptions::default(), &mut sharp).unwrap();
+    r.render(&scene, &pose, &FrameOptions::default(), &mut sharp)
+        .unwrap();
     let m = ibvs_sim::render::Motion {
         twist: [0.2, 0.0, 0.0, 0.0, 0.0, 0.0],
         exposure_s: 0.02,
     };
-    r.render(&scene, &pose, &FrameOptions { frame_index: 0, motion: Some(m) }, &mut blur).unwrap();
+    r.render(
+        &scene,
+        &pose,
+        &FrameOptions {
+            frame_index: 0,
+            motion: Some(m),
+        },
+        &mut blur,
+    )
+    .unwrap();
     // Along the middle row, count pixels strictly between the two levels.
-    let mid = |b: &[u8]| (0..320).filter(|&i| (100..180).contains(&b[3 * (90 * 320 + i) + 1])).count();
+    let mid = |b: &[u8]| {
+        (0..320)
+            .filter(|&i| (100..180).contains(&b[3 * (90 * 320 + i) + 1]))
+            .count()
+    };
     let (ms, mb) = (mid(&sharp), mid(&blur));
     // 0.2 m/s × 20 ms = 4 mm ≈ 3.4 px at 0.2 m: both edges smear.
     assert!(mb >= ms + 4, "blurred transition pixels {mb} vs sharp {ms}");

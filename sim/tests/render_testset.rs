@@ -44,7 +44,9 @@ fn v1_renders_with_every_corner_in_view() {
             continue;
         }
         // Not a blank frame: the image has contrast.
-        let (lo, hi) = buf.iter().fold((255u8, 0u8), |(lo, hi), &v| (lo.min(v), hi.max(v)));
+        let (lo, hi) = buf
+            .iter()
+            .fold((255u8, 0u8), |(lo, hi), &v| (lo.min(v), hi.max(v)));
         assert!(hi - lo > 40, "{}: flat image {lo}..{hi}", t.id);
     }
 }

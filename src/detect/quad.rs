@@ -800,11 +800,11 @@ fn refine(g: &GrayImage, quad: [Pixel; 4], cfg: &QuadConfig) -> Option<([Pixel; 
                 (Some(a), _) => Some(a),
                 (None, b) => b,
             };
-            if let Some((line, n)) = pick {
-                if n >= 3 {
-                    lines[s] = line;
-                    support[s] = n as f64 / expected;
-                }
+            if let Some((line, n)) = pick
+                && n >= 3
+            {
+                lines[s] = line;
+                support[s] = n as f64 / expected;
             }
         }
         let mut next = corners;

@@ -7,14 +7,18 @@
 const QY: [f32; 64] = [
     16., 11., 10., 16., 24., 40., 51., 61., 12., 12., 14., 19., 26., 58., 60., 55., 14., 13., 16.,
     24., 40., 57., 69., 56., 14., 17., 22., 29., 51., 87., 80., 62., 18., 22., 37., 56., 68., 109.,
-    103., 77., 24., 35., 55., 64., 81., 104., 113., 92., 49., 64., 78., 87., 103., 121., 120., 101.,
-    72., 92., 95., 98., 112., 100., 103., 99.,
+    103., 77., 24., 35., 55., 64., 81., 104., 113., 92., 49., 64., 78., 87., 103., 121., 120.,
+    101., 72., 92., 95., 98., 112., 100., 103., 99.,
 ];
 
 fn cos_table() -> [[f32; 8]; 8] {
     let mut c = [[0.0; 8]; 8];
     for (k, row) in c.iter_mut().enumerate() {
-        let a = if k == 0 { (1.0f32 / 8.0).sqrt() } else { (2.0f32 / 8.0).sqrt() };
+        let a = if k == 0 {
+            (1.0f32 / 8.0).sqrt()
+        } else {
+            (2.0f32 / 8.0).sqrt()
+        };
         for (n, v) in row.iter_mut().enumerate() {
             *v = a * ((2 * n + 1) as f32 * k as f32 * std::f32::consts::PI / 16.0).cos();
         }
@@ -25,7 +29,11 @@ fn cos_table() -> [[f32; 8]; 8] {
 /// Quantise `rgb` (W × H, RGB8) in place at JPEG `quality` (1–100).
 pub(crate) fn quantise(rgb: &mut [u8], w: usize, h: usize, quality: u8) {
     let q = f32::from(quality.clamp(1, 100));
-    let scale = if q < 50.0 { 50.0 / q } else { (200.0 - 2.0 * q) / 100.0 };
+    let scale = if q < 50.0 {
+        50.0 / q
+    } else {
+        (200.0 - 2.0 * q) / 100.0
+    };
     let qt: [f32; 64] = QY.map(|v| (v * scale).max(1.0));
     let c = cos_table();
     let mut blk = [[0.0f32; 8]; 8];
@@ -37,7 +45,9 @@ pub(crate) fn quantise(rgb: &mut [u8], w: usize, h: usize, quality: u8) {
                 for (x, v) in row.iter_mut().enumerate() {
                     let (px, py) = ((bx + x).min(w - 1), (by + y).min(h - 1));
                     let p = &rgb[3 * (py * w + px)..];
-                    *v = 0.299 * f32::from(p[0]) + 0.587 * f32::from(p[1]) + 0.114 * f32::from(p[2]) - 128.0;
+                    *v =
+                        0.299 * f32::from(p[0]) + 0.587 * f32::from(p[1]) + 0.114 * f32::from(p[2])
+                            - 128.0;
                 }
             }
             let orig = blk;
@@ -83,9 +93,12 @@ pub(crate) fn quantise(rgb: &mut [u8], w: usize, h: usize, quality: u8) {
     // difference from its luma.
     for y in (0..h.saturating_sub(1)).step_by(2) {
         for x in (0..w.saturating_sub(1)).step_by(2) {
-            let idx = [(y, x), (y, x + 1), (y + 1, x), (y + 1, x + 1)].map(|(yy, xx)| 3 * (yy * w + xx));
+            let idx =
+                [(y, x), (y, x + 1), (y + 1, x), (y + 1, x + 1)].map(|(yy, xx)| 3 * (yy * w + xx));
             let luma = |rgb: &[u8], i: usize| {
-                0.299 * f32::from(rgb[i]) + 0.587 * f32::from(rgb[i + 1]) + 0.114 * f32::from(rgb[i + 2])
+                0.299 * f32::from(rgb[i])
+                    + 0.587 * f32::from(rgb[i + 1])
+                    + 0.114 * f32::from(rgb[i + 2])
             };
             let mut mean = [0.0f32; 3];
             for &i in &idx {
@@ -114,11 +127,18 @@ mod tests {
         let mut img = vec![100u8; 3 * w * h];
         quantise(&mut img, w, h, 50);
         assert!(img.iter().all(|&v| (99..=101).contains(&v)));
-        let mut edge: Vec<u8> = (0..w * h).flat_map(|i| if i % w < 5 { [20; 3] } else { [220; 3] }).collect();
+        let mut edge: Vec<u8> = (0..w * h)
+            .flat_map(|i| if i % w < 5 { [20; 3] } else { [220; 3] })
+            .collect();
         let before = edge.clone();
         quantise(&mut edge, w, h, 30);
         assert_ne!(edge, before, "a sharp edge must pick up artefacts");
-        let diff: i32 = edge.iter().zip(&before).map(|(a, b)| (*a as i32 - *b as i32).abs()).max().unwrap();
+        let diff: i32 = edge
+            .iter()
+            .zip(&before)
+            .map(|(a, b)| (*a as i32 - *b as i32).abs())
+            .max()
+            .unwrap();
         assert!(diff < 80, "artefacts stay bounded: {diff}");
     }
 }

@@ -29,8 +29,8 @@ pub use apriltag::{TAG36H11_CODES, tag36h11_pattern};
 pub use camera_model::{CameraModel, Distortion, Intrinsics};
 pub use raster::{FrameOptions, Motion, Renderer, Scene};
 pub use scene::{
-    AprilTagParams, BagParams, Distractor, DistractorShape, Lighting, Pattern, Ranges,
-    SceneParams, Sensor, Shadow, TableKind, TableParams, TagParams, Target,
+    AprilTagParams, BagParams, Distractor, DistractorShape, Lighting, Pattern, Ranges, SceneParams,
+    Sensor, Shadow, TableKind, TableParams, TagParams, Target,
 };
 pub use truth::{GroundTruth, corner_order};
 
@@ -88,7 +88,11 @@ pub fn look_at_pose(
     roll: f64,
 ) -> nalgebra::Isometry3<f64> {
     use nalgebra::{Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
-    let dir = Vector3::new(tilt.sin() * azimuth.cos(), tilt.sin() * azimuth.sin(), tilt.cos());
+    let dir = Vector3::new(
+        tilt.sin() * azimuth.cos(),
+        tilt.sin() * azimuth.sin(),
+        tilt.cos(),
+    );
     let pos = Vector3::from(target) + dir * distance;
     let z = -dir;
     let yref = Vector3::new(-1.0, 0.0, 0.0);

@@ -11,9 +11,7 @@ use nalgebra::{Isometry3, Vector3};
 
 use super::apriltag::tag36h11_pattern;
 use super::camera_model::{CameraModel, Intrinsics};
-use super::scene::{
-    DistractorShape, Pattern, SceneParams, TableKind, Target,
-};
+use super::scene::{DistractorShape, Pattern, SceneParams, TableKind, Target};
 use super::texture::{Texture, fbm, hash64, value_noise};
 use super::truth::{self, GroundTruth};
 use super::{Distortion, RenderError};
@@ -158,7 +156,11 @@ impl Obj {
             Pattern::Solid => self.color,
             Pattern::Stripes => {
                 let s = (lx / 0.004).rem_euclid(2.0);
-                mix(self.color, self.color2, smoothstep(0.9, 1.1, s) - smoothstep(1.9, 2.0, s))
+                mix(
+                    self.color,
+                    self.color2,
+                    smoothstep(0.9, 1.1, s) - smoothstep(1.9, 2.0, s),
+                )
             }
             Pattern::Print => {
                 let row = (ly / 0.0035).floor();
@@ -344,7 +346,10 @@ fn detail_texture(seed: u64) -> Texture {
 fn bag_texture(p: &super::scene::BagParams, seed: u64) -> (Texture, f32) {
     const K: f32 = 4000.0; // texels per metre: 0.25 mm
     let (hl, hw) = (p.length as f32 / 2.0, p.width as f32 / 2.0);
-    let (w, h) = (((2.0 * hl) * K).ceil() as usize, ((2.0 * hw) * K).ceil() as usize);
+    let (w, h) = (
+        ((2.0 * hl) * K).ceil() as usize,
+        ((2.0 * hw) * K).ceil() as usize,
+    );
     let seal = p.seal_width as f32;
     let (paper, tea) = (p.paper, p.tea);
     let mut rng = hash64(seed ^ 0xBA6);
@@ -368,14 +373,26 @@ fn bag_texture(p: &super::scene::BagParams, seed: u64) -> (Texture, f32) {
         // Fibres: two families of stretched noise at different angles.
         let (c1, s1) = (a1.cos(), a1.sin());
         let (c2, s2) = (a2.cos(), a2.sin());
-        let f1 = value_noise((c1 * mx + s1 * my) * 900.0, (-s1 * mx + c1 * my) * 9000.0, seed ^ 11);
-        let f2 = value_noise((c2 * mx + s2 * my) * 700.0, (-s2 * mx + c2 * my) * 7000.0, seed ^ 12);
+        let f1 = value_noise(
+            (c1 * mx + s1 * my) * 900.0,
+            (-s1 * mx + c1 * my) * 9000.0,
+            seed ^ 11,
+        );
+        let f2 = value_noise(
+            (c2 * mx + s2 * my) * 700.0,
+            (-s2 * mx + c2 * my) * 7000.0,
+            seed ^ 12,
+        );
         let cloud = fbm(mx * 250.0, my * 250.0, 3, seed ^ 13);
         let mut col = scale3(paper, 0.9 + 0.07 * f1 + 0.05 * f2 + 0.06 * cloud);
         let trans;
         if e < seal {
             // Crimped seal: fine ridges across the border, single thin layer.
-            let along = if hl - mx.abs() < hw - my.abs() { my } else { mx };
+            let along = if hl - mx.abs() < hw - my.abs() {
+                my
+            } else {
+                mx
+            };
             let ridge = 0.5 + 0.5 * (along * std::f32::consts::TAU / 0.0009).sin();
             col = scale3(col, 0.93 + 0.08 * ridge);
             trans = 0.14;
@@ -384,7 +401,9 @@ fn bag_texture(p: &super::scene::BagParams, seed: u64) -> (Texture, f32) {
             // Tea leaves showing through: mottled and granular.
             let m = fbm(mx * 320.0, my * 320.0, 4, seed ^ 14);
             let g = value_noise(mx * 2200.0, my * 2200.0, seed ^ 15);
-            let vis = p.tea_amount * smoothstep(0.3, 0.75, 0.65 * m + 0.45 * g) * smoothstep(0.0, 0.004, inner);
+            let vis = p.tea_amount
+                * smoothstep(0.3, 0.75, 0.65 * m + 0.45 * g)
+                * smoothstep(0.0, 0.004, inner);
             col = mix(col, tea, vis);
             // Pillow: brighter in the middle, a groove along the seal line.
             let (nx, ny) = (mx / hl, my / hw);
@@ -399,7 +418,15 @@ fn bag_texture(p: &super::scene::BagParams, seed: u64) -> (Texture, f32) {
                     let word = value_noise((mx - c[0]) / 0.003, row * 2.7, seed ^ 16);
                     let text = (fr > 0.35 && fr < 0.75 && word > 0.5 && d < -0.002) as u8 as f32;
                     let inked = mix(ink, paper, text * 0.8);
-                    col = mix(col, [col[0] * inked[0] * 1.2, col[1] * inked[1] * 1.2, col[2] * inked[2] * 1.2], 0.85);
+                    col = mix(
+                        col,
+                        [
+                            col[0] * inked[0] * 1.2,
+                            col[1] * inked[1] * 1.2,
+                            col[2] * inked[2] * 1.2,
+                        ],
+                        0.85,
+                    );
                 }
             }
             trans = 0.04;
@@ -446,7 +473,9 @@ impl Scene {
                     for k in 0..=12 {
                         let s = k as f32 / 12.0;
                         let lx = start[0] + (end[0] - start[0]) * s;
-                        let ly = start[1] + (end[1] - start[1]) * s + bow * (s * std::f32::consts::PI).sin();
+                        let ly = start[1]
+                            + (end[1] - start[1]) * s
+                            + bow * (s * std::f32::consts::PI).sin();
                         string.push(frame.to_world(lx, ly));
                     }
                     for p in &string {
@@ -488,7 +517,8 @@ impl Scene {
                 }
                 let mut patterns = [[[false; 10]; 10]; 4];
                 for (k, id) in t.ids.iter().enumerate() {
-                    patterns[k] = tag36h11_pattern(*id).ok_or(bad("apriltags.ids", f64::from(*id)))?;
+                    patterns[k] =
+                        tag36h11_pattern(*id).ok_or(bad("apriltags.ids", f64::from(*id)))?;
                 }
                 let h = (t.spacing / 2.0) as f32;
                 let cell = t.tag_size as f32 / 8.0;
@@ -518,8 +548,13 @@ impl Scene {
                     },
                     half[0].hypot(half[1]) as f32,
                 ),
-                DistractorShape::Disc { radius } => (Shape::Disc { r: radius as f32 }, radius as f32),
-                DistractorShape::Pen { half_length, radius } => (
+                DistractorShape::Disc { radius } => {
+                    (Shape::Disc { r: radius as f32 }, radius as f32)
+                }
+                DistractorShape::Pen {
+                    half_length,
+                    radius,
+                } => (
                     Shape::Capsule {
                         h: half_length as f32,
                         r: radius as f32,
@@ -536,7 +571,11 @@ impl Scene {
                 pattern: d.pattern,
                 seed: hash64(seed ^ i as u64),
             };
-            if d.above_target { above.push(obj) } else { below.push(obj) }
+            if d.above_target {
+                above.push(obj)
+            } else {
+                below.push(obj)
+            }
         }
         let shadow = params.shadow.as_ref().map(|s| {
             let a = [s.a[0] as f32, s.a[1] as f32];
@@ -596,8 +635,10 @@ impl Scene {
             2
         };
         let ks = k / (1 << level) as f32;
-        let t = self.table[level]
-            .sample_wrap((x + self.table_origin[0]) * ks, (y + self.table_origin[1]) * ks);
+        let t = self.table[level].sample_wrap(
+            (x + self.table_origin[0]) * ks,
+            (y + self.table_origin[1]) * ks,
+        );
         // Fine grain only where a pixel is small enough to see it.
         if fp < 0.0006 {
             let d = self.detail.sample_wrap(x * 8000.0, y * 8000.0)[0];
@@ -660,10 +701,9 @@ impl Scene {
                     let sd = sd_round_rect(lx, ly, b.hl, b.hw, b.r);
                     near = near.min(sd.abs());
                     if sd < 0.0 {
-                        let t = b.tex.sample_clamp(
-                            (lx + b.hl) * b.texel_per_m,
-                            (b.hw - ly) * b.texel_per_m,
-                        );
+                        let t = b
+                            .tex
+                            .sample_clamp((lx + b.hl) * b.texel_per_m, (b.hw - ly) * b.texel_per_m);
                         let tab = self.table_albedo(x, y, fp);
                         let tr = t[3];
                         let col = [
@@ -674,8 +714,12 @@ impl Scene {
                         return (col, near);
                     }
                     // Contact shadow of the bag's thickness on the table.
-                    let sds = sd_round_rect(lx - b.ao_shift[0], ly - b.ao_shift[1], b.hl, b.hw, b.r);
-                    ao = 1.0 - 0.45 * (-sds.max(0.0) / 0.0012).exp() * (0.5 + 0.5 * smoothstep(0.0, 0.0006, sd));
+                    let sds =
+                        sd_round_rect(lx - b.ao_shift[0], ly - b.ao_shift[1], b.hl, b.hw, b.r);
+                    ao = 1.0
+                        - 0.45
+                            * (-sds.max(0.0) / 0.0012).exp()
+                            * (0.5 + 0.5 * smoothstep(0.0, 0.0006, sd));
                 }
                 if b.string_bbox.contains(x, y, fp) {
                     if let Some((tag, _)) = &b.tag {
@@ -919,9 +963,17 @@ impl Renderer {
         match opts.motion {
             None => {
                 let centers = &self.centers;
-                render_pass(&self.centers, &self.corners, self.pix, k, scene, pose, |idx, rgb| {
-                    finish(idx, rgb, centers[idx][2], &mut out[3 * idx..3 * idx + 3]);
-                });
+                render_pass(
+                    &self.centers,
+                    &self.corners,
+                    self.pix,
+                    k,
+                    scene,
+                    pose,
+                    |idx, rgb| {
+                        finish(idx, rgb, centers[idx][2], &mut out[3 * idx..3 * idx + 3]);
+                    },
+                );
             }
             Some(m) => {
                 const STEPS: usize = 8;
@@ -936,15 +988,28 @@ impl Renderer {
                     );
                     let p = pose * delta;
                     let acc = &mut self.acc;
-                    render_pass(&self.centers, &self.corners, self.pix, k, scene, &p, |idx, rgb| {
-                        let a = &mut acc[idx];
-                        a[0] += rgb[0] * w;
-                        a[1] += rgb[1] * w;
-                        a[2] += rgb[2] * w;
-                    });
+                    render_pass(
+                        &self.centers,
+                        &self.corners,
+                        self.pix,
+                        k,
+                        scene,
+                        &p,
+                        |idx, rgb| {
+                            let a = &mut acc[idx];
+                            a[0] += rgb[0] * w;
+                            a[1] += rgb[1] * w;
+                            a[2] += rgb[2] * w;
+                        },
+                    );
                 }
                 for idx in 0..n {
-                    finish(idx, self.acc[idx], self.centers[idx][2], &mut out[3 * idx..3 * idx + 3]);
+                    finish(
+                        idx,
+                        self.acc[idx],
+                        self.centers[idx][2],
+                        &mut out[3 * idx..3 * idx + 3],
+                    );
                 }
             }
         }
@@ -1009,8 +1074,10 @@ fn render_pass(
             let mut sum = [0.0f32; 3];
             for b in SUB {
                 for a in SUB {
-                    let rx = (c00[0] * (1.0 - a) + c10[0] * a) * (1.0 - b) + (c01[0] * (1.0 - a) + c11[0] * a) * b;
-                    let ry = (c00[1] * (1.0 - a) + c10[1] * a) * (1.0 - b) + (c01[1] * (1.0 - a) + c11[1] * a) * b;
+                    let rx = (c00[0] * (1.0 - a) + c10[0] * a) * (1.0 - b)
+                        + (c01[0] * (1.0 - a) + c11[0] * a) * b;
+                    let ry = (c00[1] * (1.0 - a) + c10[1] * a) * (1.0 - b)
+                        + (c01[1] * (1.0 - a) + c11[1] * a) * b;
                     let col = match hit(rx, ry) {
                         Some((x, y, _, _)) => scene.sample_at(x, y, fp * 0.25).0,
                         None => background,

@@ -426,7 +426,12 @@ fn table_params(rng: &mut ChaCha8Rng, kinds: &[TableKind]) -> TableParams {
             let g = rng.random_range(0.05..0.6f32);
             let a = jitter(rng, [g, g, g * 0.97], 0.12);
             let b = a.map(|v| v * 0.85);
-            (a, b, rng.random_range(0.02..0.08), rng.random_range(0.1..0.6))
+            (
+                a,
+                b,
+                rng.random_range(0.02..0.08),
+                rng.random_range(0.1..0.6),
+            )
         }
     };
     TableParams {
@@ -521,7 +526,10 @@ impl SceneParams {
         let paper = jitter(&mut rng, [0.80, 0.77, 0.68], 0.06);
         let tea = jitter(&mut rng, [0.22, 0.11, 0.04], 0.25);
         let tag = rng.random_bool(ranges.tag_probability).then(|| {
-            let size = [rng.random_range(0.018..0.024), rng.random_range(0.022..0.03)];
+            let size = [
+                rng.random_range(0.018..0.024),
+                rng.random_range(0.022..0.03),
+            ];
             let reach = rng.random_range(0.02..0.06);
             TagParams {
                 offset: [
@@ -579,7 +587,8 @@ impl SceneParams {
             s.strength = rng.random_range(0.7..1.0);
             s
         });
-        let n = rng.random_range(ranges.distractors[0]..=ranges.distractors[1].max(ranges.distractors[0]));
+        let n = rng
+            .random_range(ranges.distractors[0]..=ranges.distractors[1].max(ranges.distractors[0]));
         let distractors = (0..n).map(|_| distractor(&mut rng, center)).collect();
         let sensor = Sensor {
             read_noise: uf32(&mut rng, ranges.read_noise),

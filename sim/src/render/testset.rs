@@ -259,7 +259,11 @@ pub fn generate_v1() -> TestSetSpec {
             let scene = SceneParams::random(seed, &subset_ranges(subset));
             let bag = scene.bag().expect("tea bag scene").clone();
             let renderer = Renderer::new(k, Distortion::default()).expect("valid intrinsics");
-            let tilt_range = if subset == "steep_view" { 0.61..0.96 } else { 0.0..0.44 };
+            let tilt_range = if subset == "steep_view" {
+                0.61..0.96
+            } else {
+                0.0..0.44
+            };
             let mut found = None;
             for _ in 0..200 {
                 let d = rng.random_range(0.12..0.35);
@@ -280,7 +284,10 @@ pub fn generate_v1() -> TestSetSpec {
                     |_| false,
                 );
                 let inside = gt.corners.iter().all(|c| {
-                    c[0] >= 4.0 && c[0] <= f64::from(k.width) - 4.0 && c[1] >= 4.0 && c[1] <= f64::from(k.height) - 4.0
+                    c[0] >= 4.0
+                        && c[0] <= f64::from(k.width) - 4.0
+                        && c[1] >= 4.0
+                        && c[1] <= f64::from(k.height) - 4.0
                 });
                 if inside {
                     found = Some(pose);

@@ -23,7 +23,8 @@ pub(crate) fn ffloor(x: f32) -> f32 {
 #[inline(always)]
 fn lattice(ix: i32, iy: i32, seed: u32) -> f32 {
     // A cheap 32-bit integer hash (lowbias32); plenty for texture noise.
-    let mut h = (ix as u32).wrapping_mul(0x8DA6_B343) ^ (iy as u32).wrapping_mul(0xD816_3841) ^ seed;
+    let mut h =
+        (ix as u32).wrapping_mul(0x8DA6_B343) ^ (iy as u32).wrapping_mul(0xD816_3841) ^ seed;
     h ^= h >> 16;
     h = h.wrapping_mul(0x7FEB_352D);
     h ^= h >> 15;
@@ -168,11 +169,20 @@ impl Texture {
         let b = self.data[self.index(x1, y0)];
         let c = self.data[self.index(x0, y1)];
         let d = self.data[self.index(x1, y1)];
-        let (wa, wb, wc, wd) = ((1.0 - tx) * (1.0 - ty), tx * (1.0 - ty), (1.0 - tx) * ty, tx * ty);
+        let (wa, wb, wc, wd) = (
+            (1.0 - tx) * (1.0 - ty),
+            tx * (1.0 - ty),
+            (1.0 - tx) * ty,
+            tx * ty,
+        );
         const S: f32 = 1.0 / 255.0;
         let mut out = [0.0; 4];
         for k in 0..4 {
-            let v = (f32::from(a[k]) * wa + f32::from(b[k]) * wb + f32::from(c[k]) * wc + f32::from(d[k]) * wd) * S;
+            let v = (f32::from(a[k]) * wa
+                + f32::from(b[k]) * wb
+                + f32::from(c[k]) * wc
+                + f32::from(d[k]) * wd)
+                * S;
             out[k] = v * v;
         }
         out
@@ -205,7 +215,10 @@ mod tests {
         };
         let mid = ((85.0f32 + 255.0) / 2.0 / 255.0).powi(2);
         assert!((t.sample_wrap(1.0, 0.5)[0] - mid).abs() < 1e-3);
-        assert!((t.sample_wrap(2.0, 0.5)[0] - mid).abs() < 1e-3, "wraps between last and first");
+        assert!(
+            (t.sample_wrap(2.0, 0.5)[0] - mid).abs() < 1e-3,
+            "wraps between last and first"
+        );
         assert!((t.sample_clamp(5.0, 0.5)[0] - 1.0).abs() < 1e-6);
         assert_eq!(ffloor(-0.5), -1.0);
         assert_eq!(ffloor(2.0), 2.0);

@@ -120,6 +120,9 @@ mod tests {
         // Diamond: top and left tie on u + v; the smaller v wins.
         let p = [[50.0, 100.0], [100.0, 50.0], [0.0, 50.0], [50.0, 0.0]];
         let o = corner_order(&p);
-        assert_eq!(o.map(|i| p[i]), [[50.0, 0.0], [100.0, 50.0], [50.0, 100.0], [0.0, 50.0]]);
+        assert_eq!(
+            o.map(|i| p[i]),
+            [[50.0, 0.0], [100.0, 50.0], [50.0, 100.0], [0.0, 50.0]]
+        );
     }
 }
