@@ -297,16 +297,16 @@ fn warmth(frame: &Frame) -> GrayImage {
 fn robust(gray: &GrayImage, warm: &GrayImage, cfg: &QuadConfig) -> Option<Found> {
     let (w, h) = (gray.width() as i32, gray.height() as i32);
     let mut cands: Vec<Candidate> = Vec::new();
-    candidates(gray, w, h, cfg, &mut cands);
+    candidates(gray, w, h, cfg, &[1.0, 2.0, 3.5], &mut cands);
     // Again on a smoothed copy: on speckled tables (terrazzo, cloth) the
     // speckles' edges link into one net with the bag's, and the bag's
     // region leaks into the table's bright speckles; blurred, the bag stays
     // a uniform blob while the speckles average out.
     let smooth = imageproc::filter::gaussian_blur_f32(gray, 2.0);
-    candidates(&smooth, w, h, cfg, &mut cands);
+    candidates(&smooth, w, h, cfg, &[1.0], &mut cands);
     if warm.dimensions() == gray.dimensions() {
         let warm = imageproc::filter::gaussian_blur_f32(warm, 1.5);
-        candidates(&warm, w, h, cfg, &mut cands);
+        candidates(&warm, w, h, cfg, &[1.0], &mut cands);
     }
     // Local thresholds (brighter / darker than the surrounding mean) on the
     // smoothed copy: immune to the lighting gradient and vignetting that
@@ -327,7 +327,7 @@ fn robust(gray: &GrayImage, warm: &GrayImage, cfg: &QuadConfig) -> Option<Found>
     cands.sort_by(|a, b| b.score.total_cmp(&a.score));
     let mut tried: Vec<[Pixel; 4]> = Vec::new();
     let mut best: Option<([Pixel; 4], [f32; 4], f64)> = None;
-    for c in cands.iter().take(32) {
+    for c in cands.iter().take(16) {
         let dup = tried.iter().any(|t| {
             let mut t = *t;
             // Same quad up to the cyclic order of its corners.
@@ -363,7 +363,14 @@ fn robust(gray: &GrayImage, warm: &GrayImage, cfg: &QuadConfig) -> Option<Found>
 }
 
 /// Region and edge-loop candidates of one image (see [`robust`]).
-fn candidates(gray: &GrayImage, w: i32, h: i32, cfg: &QuadConfig, cands: &mut Vec<Candidate>) {
+fn candidates(
+    gray: &GrayImage,
+    w: i32,
+    h: i32,
+    cfg: &QuadConfig,
+    canny_scales: &[f32],
+    cands: &mut Vec<Candidate>,
+) {
     use imageproc::contrast::{ThresholdType, threshold};
     use imageproc::distance_transform::Norm;
 
@@ -408,11 +415,11 @@ fn candidates(gray: &GrayImage, w: i32, h: i32, cfg: &QuadConfig, cands: &mut Ve
         imageproc::morphology::open_mut(&mut bin, Norm::LInf, 2);
         collect(&bin, BorderType::Outer, w, h, cfg, cands);
     }
-    // Edges at three sensitivities: the outline of each edge blob (a
+    // Edges at the given sensitivities: the outline of each edge blob (a
     // textured bag is one blob of edges whose outer border is its outline)
     // and the insides of closed edge loops (survive shadows and low
     // contrast where a global threshold splits the bag).
-    for k in [1.0, 2.0, 3.5] {
+    for &k in canny_scales {
         let edges = imageproc::edges::canny(gray, k * cfg.canny_low, k * cfg.canny_high);
         let edges = imageproc::morphology::dilate(&edges, Norm::LInf, 1);
         collect(&edges, BorderType::Outer, w, h, cfg, cands);
