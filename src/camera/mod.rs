@@ -90,4 +90,6 @@ pub trait Camera: Send {
 }
 
 pub mod convert;
+pub mod replay;
+pub mod sim;
 pub mod v4l2;

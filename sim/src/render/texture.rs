@@ -54,6 +54,46 @@ pub(crate) fn value_noise(x: f32, y: f32, seed: u64) -> f32 {
     top + (bot - top) * ty
 }
 
+/// Value noise whose lattice repeats every `px` × `py` cells, so a texture
+/// built from it tiles without a seam.
+pub(crate) fn value_noise_p(x: f32, y: f32, seed: u64, px: i32, py: i32) -> f32 {
+    let seed = (seed ^ (seed >> 32)) as u32;
+    let (fx, fy) = (ffloor(x), ffloor(y));
+    let (ix, iy) = (fx as i32, fy as i32);
+    let (tx, ty) = (smooth(x - fx), smooth(y - fy));
+    let (x0, x1) = (ix.rem_euclid(px), (ix + 1).rem_euclid(px));
+    let (y0, y1) = (iy.rem_euclid(py), (iy + 1).rem_euclid(py));
+    let a = lattice(x0, y0, seed);
+    let b = lattice(x1, y0, seed);
+    let c = lattice(x0, y1, seed);
+    let d = lattice(x1, y1, seed);
+    let top = a + (b - a) * tx;
+    let bot = c + (d - c) * tx;
+    top + (bot - top) * ty
+}
+
+/// Periodic fractal noise over the unit tile: `fx` × `fy` cells in the
+/// first octave (doubling per octave), normalised to about [0, 1].
+pub(crate) fn fbm_p(x: f32, y: f32, fx: i32, fy: i32, octaves: u32, seed: u64) -> f32 {
+    let (mut sum, mut amp, mut norm) = (0.0, 1.0, 0.0);
+    let (mut px, mut py) = (fx.max(1), fy.max(1));
+    for o in 0..octaves {
+        sum += amp
+            * value_noise_p(
+                x * px as f32,
+                y * py as f32,
+                seed.wrapping_add(o as u64 * 7919),
+                px,
+                py,
+            );
+        norm += amp;
+        amp *= 0.5;
+        px *= 2;
+        py *= 2;
+    }
+    sum / norm
+}
+
 /// Fractal sum of `octaves` value-noise layers, normalised to about [0, 1].
 pub(crate) fn fbm(x: f32, y: f32, octaves: u32, seed: u64) -> f32 {
     let (mut sum, mut amp, mut norm, mut f) = (0.0, 1.0, 0.0, 1.0);
