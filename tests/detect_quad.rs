@@ -22,7 +22,7 @@ fn inside(q: &[Pixel; 4], x: f64, y: f64) -> bool {
     true
 }
 
-/// A `w`×`h` frame: a quad of brightness `fg` on `bg`, 8×8 supersampled,
+/// A `w`×`h` frame: a quad of brightness `fg` on `bg`, 4×4 supersampled,
 /// box-blurred with radius `blur` px, Gaussian-ish noise of `noise` levels.
 fn synth(
     [w, h]: [u32; 2],
@@ -33,7 +33,7 @@ fn synth(
     noise: f64,
     seed: u64,
 ) -> Frame {
-    let ss = 8;
+    let ss = 4;
     let mut img = vec![0.0f64; (w * h) as usize];
     for y in 0..h as usize {
         for x in 0..w as usize {

@@ -157,25 +157,13 @@ fn clean_hit_rate() -> (usize, usize) {
     (st.hits, st.n)
 }
 
-/// What the robust method achieves now (65/70 = 92.9 % measured): guards
-/// against regressions. The bar is 95 %: see the ignored test below.
+/// The acceptance bar (measured with renderer v3: 68/70 = 97.1 %;
+/// the misses are white bags on white speckled tables whose outline is
+/// barely visible in luma).
 #[test]
-fn robust_finds_90_percent_of_clean_within_1px() {
-    let (hits, n) = clean_hit_rate();
-    assert!(n >= 60 || std::env::var_os("DETECT_ONLY").is_some());
-    assert!(
-        hits as f64 >= 0.90 * n as f64,
-        "robust: {hits}/{n} clean images within {HIT_PX} px"
-    );
-}
-
-/// The acceptance bar. NOT MET YET (65/70 = 92.9 %): the misses are
-/// white bags on white speckled tables whose outline is barely visible in
-/// luma, and contact-shadow halos pulling a side outwards by 1.5-3 px.
-#[test]
-#[ignore = "target not met yet: 92.9 % of clean within 1 px, bar is 95 %"]
 fn robust_finds_95_percent_of_clean_within_1px() {
     let (hits, n) = clean_hit_rate();
+    assert!(n >= 60 || std::env::var_os("DETECT_ONLY").is_some());
     assert!(
         hits as f64 >= 0.95 * n as f64,
         "robust: {hits}/{n} clean images within {HIT_PX} px"
