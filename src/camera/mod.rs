@@ -89,5 +89,7 @@ pub trait Camera: Send {
     fn name(&self) -> &str;
 }
 
+pub mod convert;
 pub mod replay;
 pub mod sim;
+pub mod v4l2;

@@ -53,3 +53,6 @@ pub trait KeypointDetector: Send {
     fn name(&self) -> &str;
 }
 pub mod onnx;
+
+pub mod apriltag;
+pub mod quad;
