@@ -11,6 +11,8 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{Args, Parser, Subcommand};
+
+mod cli;
 use ibvsd::config::{Config, ConfigError};
 use tracing_subscriber::EnvFilter;
 
@@ -33,6 +35,10 @@ enum Command {
     /// Run the paper's IBVS experiment on the kinematic simulator (true
     /// depths, exact features) and print the error decay.
     Experiment(ExperimentArgs),
+    /// Run a keypoint detector on images; one JSON line per image.
+    Detect(cli::detect::DetectArgs),
+    /// Render a simulated camera frame at given joints, with ground truth.
+    Render(cli::render::RenderArgs),
     /// Send an operator command to the running daemon over its Unix socket
     /// and print the reply (JSON). Exit 0 if accepted, 1 if refused or the
     /// daemon is unreachable, 2 on usage or config errors.
@@ -72,6 +78,8 @@ impl Command {
         match self {
             Command::CheckConfig(args) => args.run(),
             Command::Experiment(args) => args.run(),
+            Command::Detect(args) => args.run(),
+            Command::Render(args) => args.run(),
             Command::Ctl(args) => args.run(),
         }
     }

@@ -13,7 +13,8 @@ use crate::experiment::{ExperimentConfig, Target};
 use crate::ibvs::{
     self, ControllerConfig, Damping, DepthPolicy, FeatureSpace, InteractionVariant, Plane,
 };
-use crate::kinematics::{self, Arm, CameraMount, Chain, DhRow, JointLimits, OMX_JOINTS};
+use crate::kinematics::{self, Arm, CameraMount, Chain, DhRow, JointLimits, OMX_JOINTS, Pose};
+use ibvs_sim::render::{Ranges, SceneParams};
 
 /// A config value the kinematics or IBVS modules refused (validation should
 /// have caught it; this names the section so the message stays useful).
@@ -151,6 +152,44 @@ impl Config {
     }
 }
 
+impl Config {
+    /// The simulated scene: the default (paper) scene, or the scene drawn
+    /// from `seed` (textures, lighting, distractors, …), with the tea bag
+    /// where `[sim]` puts it so the arm's configured poses look at it.
+    pub fn sim_scene(&self, seed: Option<u64>) -> SceneParams {
+        let mut scene = match seed {
+            Some(seed) => SceneParams::random(seed, &Ranges::default()),
+            None => SceneParams::default_scene(),
+        };
+        if let Some(bag) = scene.bag_mut() {
+            bag.center = [self.sim.tea_bag_centre[0], self.sim.tea_bag_centre[1]];
+            bag.length = self.sim.tea_bag_size[0];
+            bag.width = self.sim.tea_bag_size[1];
+            bag.yaw = self.sim.tea_bag_yaw;
+        }
+        scene
+    }
+
+    /// The renderer's intrinsics at the detector's resolution.
+    pub fn sim_intrinsics(&self) -> Result<ibvs_sim::render::Intrinsics, ConvertError> {
+        let k = self.detector_intrinsics()?;
+        Ok(ibvs_sim::render::Intrinsics {
+            fx: k.fx,
+            fy: k.fy,
+            u0: k.u0,
+            v0: k.v0,
+            width: k.width,
+            height: k.height,
+        })
+    }
+}
+
+/// A kinematics pose (rotation matrix form) as the renderer's isometry.
+pub fn to_isometry(pose: &Pose) -> nalgebra::Isometry3<f64> {
+    let rotation = nalgebra::UnitQuaternion::from_rotation_matrix(&pose.rotation);
+    nalgebra::Isometry3::from_parts(pose.translation, rotation)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -170,6 +209,29 @@ mod tests {
         assert_eq!(e.q_star, [0.0, 0.0, -0.4, 1.6]);
         assert!((e.dt - 0.005).abs() < 1e-15);
         assert_eq!(e.lambda, 1.0);
+    }
+
+    #[test]
+    fn renderer_sees_the_corners_the_controller_projects() {
+        let c = Config::embedded_sim().unwrap();
+        let q = [0.0, 0.0, -0.4, 1.6];
+        let pose = c.arm().unwrap().camera_pose(&q);
+        let r = ibvs_sim::render::Renderer::new(
+            c.sim_intrinsics().unwrap(),
+            ibvs_sim::render::Distortion::default(),
+        )
+        .unwrap();
+        let scene = ibvs_sim::render::Scene::new(&c.sim_scene(None)).unwrap();
+        let gt = r.ground_truth(&scene, &to_isometry(&pose));
+        let exp = c.experiment(1).unwrap();
+        let (s, _) = crate::experiment::observe(&exp.intrinsics, &pose, &exp.target).unwrap();
+        for (i, a) in gt.corners.iter().enumerate() {
+            let b = [s[2 * i], s[2 * i + 1]];
+            assert!(
+                (a[0] - b[0]).abs() < 1e-9 && (a[1] - b[1]).abs() < 1e-9,
+                "{a:?} vs {b:?}"
+            );
+        }
     }
 
     #[test]

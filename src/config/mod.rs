@@ -29,7 +29,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 pub use camera::{CameraConfig, CameraSource, Crop, Intrinsics, PixelFormat};
-pub use convert::ConvertError;
+pub use convert::{ConvertError, to_isometry};
 pub use detector::{DetectorConfig, DetectorKind};
 pub use error::{ConfigError, Invalid, Location};
 pub use ibvs::{AdaptiveGain, Depth, DesiredFeatures, Gain, IbvsConfig, Interaction, Law};

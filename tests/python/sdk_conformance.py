@@ -26,6 +26,16 @@ from dynamixel_sdk import (
     PortHandler,
 )
 
+# The SDK times a reply out after 2 x LATENCY_TIMER + 2 ms (34 ms), sized
+# for a U2D2's USB latency. On a shared 2-core CI machine the mock's thread
+# or this process can be descheduled for longer than that, which would fail
+# the test for a reason that has nothing to do with protocol conformance.
+# The SDK reads this module global at each call, so widening it here widens
+# every packet timeout (to ~400 ms) without changing what is checked.
+import dynamixel_sdk.port_handler as _sdk_port_handler  # noqa: E402
+
+_sdk_port_handler.LATENCY_TIMER = 200
+
 MODEL_XM430_W350 = 1020
 ADDR_OPERATING_MODE = 11
 ADDR_VELOCITY_LIMIT = 44

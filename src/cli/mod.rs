@@ -1,0 +1,5 @@
+//! Subcommands of the `ibvsd` binary that are tools rather than the daemon:
+//! each file is one subcommand's arguments and `run`.
+
+pub mod detect;
+pub mod render;
