@@ -9,6 +9,7 @@
 pub mod camera;
 pub mod clock;
 pub mod config;
+pub mod control;
 pub mod detect;
 pub mod experiment;
 pub mod ibvs;
@@ -17,3 +18,4 @@ pub mod kinematics;
 pub mod mailbox;
 pub mod servo;
 pub mod telemetry;
+pub mod daemon;

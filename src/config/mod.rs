@@ -22,6 +22,7 @@ mod ibvs;
 mod robot;
 mod runtime;
 mod servo;
+mod servo_convert;
 mod sim;
 
 use std::path::Path;

@@ -52,3 +52,4 @@ pub trait KeypointDetector: Send {
     /// Detector kind for logs and telemetry.
     fn name(&self) -> &str;
 }
+pub mod truth;

@@ -1,0 +1,574 @@
+//! The fixed-rate control loop: one [`ControlLoop::cycle`] per period.
+//!
+//! Per cycle: wait for the absolute deadline; (lockstep: run vision
+//! synchronously); sync-read the servos; take the newest features; handle
+//! operator commands; let the supervisor pick the mode; in `servoing` run the
+//! IBVS step and the safety filter; sync-write the goal velocities; publish
+//! one [`State`]. Every other mode writes zero velocity (which also feeds
+//! the servos' bus watchdog).
+//!
+//! Timing: deadlines are absolute (`start + k·period`, no drift). A cycle
+//! that starts more than one period late does not burst to catch up: it
+//! skips to the latest deadline already passed, counts an overrun and uses
+//! the measured dt. The loop never waits for vision.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use nalgebra::SVector;
+
+use super::commands::{CommandQueue, PendingCommand, Reply, Request, StatusReport};
+use super::features::{FeatureTracker, Features};
+use super::rt::thread_cpu_time;
+use super::safety::{self, Dither};
+use super::sink::StateSink;
+use super::stats::{LoopStats, secs};
+use super::supervisor::{Supervisor, mode_name};
+use super::vision::{VisionFlags, VisionPipeline};
+use crate::clock::Clock;
+use crate::config::Config;
+use crate::ibvs::{Controller, Goal, IbvsError};
+use crate::servo::{BusError, JointBus, JointState, N_JOINTS};
+use crate::telemetry::{Mode, State, fault};
+
+/// Loop settings, in the controller's units (detector pixels, seconds).
+#[derive(Debug, Clone, PartialEq)]
+pub struct LoopSettings {
+    /// Control period.
+    pub period: Duration,
+    /// Converged below this ‖e‖, px (detector resolution).
+    pub convergence_px: f64,
+    /// ... for this long.
+    pub dwell: Duration,
+    /// Features older than this are not used.
+    pub feature_timeout: Duration,
+    /// Propagate features over their age with ṡ = L·V.
+    pub propagate: bool,
+    /// Reject detections that move a corner more than this, px.
+    pub max_jump_px: f64,
+    /// Minimum camera height above the table, m.
+    pub min_camera_height: f64,
+    /// Joint limit margin, rad.
+    pub limit_margin: f64,
+    /// Consecutive failed bus cycles before fault mode.
+    pub max_bus_errors: u32,
+    /// Servo from the first cycle (sim) instead of waiting for `start`.
+    pub autostart: bool,
+    /// Lockstep: run vision every this many cycles.
+    pub render_every: u32,
+    /// Goal velocity register step, rad/s (error-diffusion dithering); None
+    /// sends the rates as computed.
+    pub velocity_quantum: Option<f64>,
+    /// Scale from config pixels (intrinsics resolution) to detector pixels.
+    pub pixel_scale: [f64; 2],
+}
+
+impl LoopSettings {
+    /// From a validated config; pixel quantities scaled to detector pixels.
+    pub fn from_config(cfg: &Config) -> Self {
+        let [sx, sy] = cfg.pixel_scale();
+        let scale = (sx * sy).sqrt();
+        let i = &cfg.ibvs;
+        Self {
+            period: cfg.control_loop.period(),
+            convergence_px: i.convergence_px * scale,
+            dwell: Duration::from_secs_f64(i.convergence_dwell_s),
+            feature_timeout: Duration::from_secs_f64(i.feature_timeout_s),
+            propagate: i.propagate_features,
+            max_jump_px: cfg.safety.max_corner_jump_px * scale,
+            min_camera_height: cfg.safety.min_camera_height_m,
+            limit_margin: cfg.safety.joint_limit_margin_rad,
+            max_bus_errors: cfg.safety.max_bus_errors,
+            autostart: false,
+            render_every: cfg.sim.render_every.max(1),
+            velocity_quantum: Some(crate::servo::units::VELOCITY_UNIT_RAD_S),
+            pixel_scale: [sx, sy],
+        }
+    }
+}
+
+/// When [`ControlLoop::run`] ends (besides the stop flag).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum StopAfter {
+    /// After this many cycles.
+    Iterations(u64),
+    /// After this much loop time (on the loop's clock).
+    Duration(Duration),
+    /// Only on the stop flag.
+    Never,
+}
+
+impl StopAfter {
+    /// Cycles to size the statistics buffers for (capped at ~87 min).
+    fn capacity(&self, period: Duration) -> usize {
+        const MAX: usize = 1 << 20;
+        match *self {
+            StopAfter::Iterations(n) => (n as usize).min(MAX),
+            StopAfter::Duration(d) => ((d.as_secs_f64() / period.as_secs_f64()) as usize + 16).min(MAX),
+            StopAfter::Never => MAX,
+        }
+    }
+}
+
+/// Everything the loop is built from.
+#[allow(missing_debug_implementations)]
+pub struct LoopParts {
+    /// The shared clock (stepped in lockstep).
+    pub clock: Arc<dyn Clock>,
+    /// The servo chain.
+    pub bus: Box<dyn JointBus>,
+    /// Features from the vision side.
+    pub tracker: FeatureTracker,
+    /// Lockstep only: the vision pipeline, run synchronously.
+    pub vision: Option<VisionPipeline>,
+    /// Vision fault flags.
+    pub vision_flags: VisionFlags,
+    /// IBVS controller (detector-resolution intrinsics).
+    pub controller: Controller,
+    /// Initial goal.
+    pub goal: Goal,
+    /// Where States go.
+    pub sink: Box<dyn StateSink>,
+    /// Operator commands.
+    pub commands: CommandQueue,
+    /// Settings.
+    pub settings: LoopSettings,
+}
+
+/// The control loop.
+pub struct ControlLoop {
+    clock: Arc<dyn Clock>,
+    bus: Box<dyn JointBus>,
+    tracker: FeatureTracker,
+    vision: Option<VisionPipeline>,
+    vision_flags: VisionFlags,
+    controller: Controller,
+    goal: Goal,
+    supervisor: Supervisor,
+    sink: Box<dyn StateSink>,
+    commands: CommandQueue,
+    settings: LoopSettings,
+    dither: Dither,
+    stats: LoopStats,
+    sequence: u64,
+    next_deadline: Option<Duration>,
+    last_start: Option<Duration>,
+    joints: JointState,
+    depths: Option<[f64; 4]>,
+    bus_errors: u32,
+    stop_requested: bool,
+    features: Features,
+    last_state: State,
+}
+
+impl std::fmt::Debug for ControlLoop {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ControlLoop")
+            .field("mode", &self.supervisor.mode())
+            .field("sequence", &self.sequence)
+            .field("settings", &self.settings)
+            .finish_non_exhaustive()
+    }
+}
+
+impl ControlLoop {
+    /// Assemble the loop (nothing runs yet).
+    pub fn new(parts: LoopParts) -> Self {
+        let s = &parts.settings;
+        let mut supervisor = Supervisor::new(s.convergence_px, s.dwell);
+        if s.autostart {
+            supervisor.start();
+        }
+        Self {
+            dither: Dither::new(s.velocity_quantum.unwrap_or(0.0)),
+            supervisor,
+            stats: LoopStats::with_capacity(0),
+            clock: parts.clock,
+            bus: parts.bus,
+            tracker: parts.tracker,
+            vision: parts.vision,
+            vision_flags: parts.vision_flags,
+            controller: parts.controller,
+            goal: parts.goal,
+            sink: parts.sink,
+            commands: parts.commands,
+            settings: parts.settings,
+            sequence: 0,
+            next_deadline: None,
+            last_start: None,
+            joints: JointState::default(),
+            depths: None,
+            bus_errors: 0,
+            stop_requested: false,
+            features: Features::default(),
+            last_state: State::default(),
+        }
+    }
+
+    /// The State published by the last cycle.
+    pub fn last_state(&self) -> &State {
+        &self.last_state
+    }
+
+    /// Current mode.
+    pub fn mode(&self) -> Mode {
+        self.supervisor.mode()
+    }
+
+    /// The goal in use.
+    pub fn goal(&self) -> &Goal {
+        &self.goal
+    }
+
+    /// The statistics so far.
+    pub fn stats(&self) -> &LoopStats {
+        &self.stats
+    }
+
+    /// Size the statistics buffers (before running; allocates).
+    pub fn reserve_stats(&mut self, cycles: usize) {
+        self.stats = LoopStats::with_capacity(cycles);
+    }
+
+    /// Run cycles until `until` or the `stop` flag, then stop the arm
+    /// ([`ControlLoop::shutdown`]).
+    pub fn run(&mut self, until: StopAfter, stop: &AtomicBool) -> Result<(), BusError> {
+        self.reserve_stats(until.capacity(self.settings.period));
+        let t0 = self.clock.now();
+        let first = self.sequence;
+        loop {
+            if stop.load(Ordering::Acquire) {
+                break;
+            }
+            match until {
+                StopAfter::Iterations(n) if self.sequence - first >= n => break,
+                StopAfter::Duration(d) if self.clock.now().saturating_sub(t0) >= d => break,
+                _ => {}
+            }
+            self.cycle();
+        }
+        self.shutdown()
+    }
+
+    /// Zero velocity on every joint (torque per config), retried a few
+    /// times: this is the last thing the daemon does to the arm.
+    pub fn shutdown(&mut self) -> Result<(), BusError> {
+        let mut last = None;
+        for _ in 0..3 {
+            match self.bus.stop() {
+                Ok(()) => return Ok(()),
+                Err(e) => last = Some(e),
+            }
+        }
+        Err(last.unwrap_or(BusError::Config {
+            field: "stop",
+            reason: "unreachable".into(),
+        }))
+    }
+
+    /// One control cycle (waits for its deadline first).
+    pub fn cycle(&mut self) {
+        let period = self.settings.period;
+        let mut deadline = *self.next_deadline.get_or_insert_with(|| self.clock.now());
+        self.clock.sleep_until(deadline);
+        let cpu0 = thread_cpu_time();
+        let now = self.clock.now();
+        let mut late = now.saturating_sub(deadline);
+        if late > period {
+            // Skip to the latest deadline already passed: no burst.
+            let skip = (late.as_nanos() / period.as_nanos()) as u32;
+            deadline += period * skip;
+            late = now.saturating_sub(deadline);
+            self.stats.overruns += 1;
+        }
+        self.next_deadline = Some(deadline + period);
+        let dt = self.last_start.map_or(period, |t| now.saturating_sub(t));
+        self.last_start = Some(now);
+        let mut faults = 0u32;
+
+        if let Some(v) = &mut self.vision
+            && self.sequence.is_multiple_of(u64::from(self.settings.render_every))
+        {
+            v.run_once();
+        }
+
+        // Read the servos.
+        let t_read = Instant::now();
+        let read_ok = match self.bus.read_state() {
+            Ok(js) => {
+                self.joints = js;
+                self.bus_errors = 0;
+                true
+            }
+            Err(e) => {
+                self.on_bus_error(&e, &mut faults);
+                false
+            }
+        };
+        let read_time = t_read.elapsed();
+        let q = self.joints.q;
+        if !safety::all_finite(&q) || !safety::all_finite(&self.joints.qdot) {
+            self.enter_fault(fault::NUMERIC, "non-finite joint state");
+        }
+
+        // Features (propagated with the measured camera twist).
+        let arm = *self.controller.arm();
+        let jc = arm.jacobian_camera(&q);
+        let v_meas = jc * SVector::<f64, N_JOINTS>::from_column_slice(&self.joints.qdot);
+        let v_meas: [f64; 6] = std::array::from_fn(|i| v_meas[i]);
+        let motion = self.depths.as_ref().map(|z| (&v_meas, z));
+        let f = self.tracker.update(now, motion);
+        self.features = f;
+        if f.rejected {
+            faults |= fault::CORNER_JUMP;
+        }
+        faults |= self.vision_flags.get();
+        let have_features = self.tracker.last_measurement().is_some();
+        if have_features && !f.valid {
+            faults |= fault::STALE_FEATURES;
+        }
+        let error_norm = if have_features {
+            error_norm(&self.goal.s_star, &f.s)
+        } else {
+            f64::NAN
+        };
+
+        // Operator commands (after the features: `teach` needs them).
+        while let Some(cmd) = self.commands.try_next() {
+            self.handle(cmd, error_norm);
+        }
+
+        let mode = self.supervisor.update(now, f.valid, error_norm);
+        let mut cmd = [0.0; N_JOINTS];
+        if mode == Mode::Servoing && read_ok {
+            match self
+                .controller
+                .step(&q, &f.s, &self.goal, None, dt.as_secs_f64().max(1e-6))
+            {
+                Ok(out) if safety::all_finite(&out.qdot) => {
+                    self.depths = Some(out.depths);
+                    if out.held.iter().any(|&h| h) {
+                        faults |= fault::JOINT_LIMIT;
+                    }
+                    let filt = safety::filter(
+                        &arm,
+                        self.controller.limits(),
+                        self.settings.limit_margin,
+                        self.settings.min_camera_height,
+                        &q,
+                        &out.qdot,
+                        period.as_secs_f64(),
+                    );
+                    if out.saturated || filt.saturated {
+                        faults |= fault::SATURATED;
+                    }
+                    if filt.min_height {
+                        faults |= fault::MIN_HEIGHT;
+                    }
+                    if filt.limit_hold {
+                        faults |= fault::JOINT_LIMIT;
+                    }
+                    cmd = match self.settings.velocity_quantum {
+                        Some(_) => self.dither.quantise(&filt.qdot),
+                        None => filt.qdot,
+                    };
+                }
+                Ok(_) => self.enter_fault(fault::NUMERIC, "controller produced a non-finite rate"),
+                Err(e @ IbvsError::NonFinite { .. }) => {
+                    self.enter_fault(fault::NUMERIC, &e.to_string());
+                }
+                Err(e) => self.enter_fault(fault::NUMERIC, &format!("controller: {e}")),
+            }
+        }
+        let mode = self.supervisor.mode();
+        if mode != Mode::Servoing {
+            cmd = [0.0; N_JOINTS];
+            self.dither.reset();
+        }
+
+        // Write.
+        let t_write = Instant::now();
+        let wr = if self.stop_requested {
+            self.stop_requested = false;
+            self.bus.stop()
+        } else {
+            self.bus.write_velocities(&cmd)
+        };
+        if let Err(e) = wr {
+            self.on_bus_error(&e, &mut faults);
+        }
+        let bus_time = read_time + t_write.elapsed();
+
+        // Publish.
+        let mode = self.supervisor.mode();
+        faults |= self.supervisor.latched_faults();
+        let twist = jc * SVector::<f64, N_JOINTS>::from_column_slice(&cmd);
+        let state = State {
+            version: State::VERSION,
+            mode: mode as u8,
+            features_valid: u8::from(f.valid),
+            _pad: [0; 2],
+            sequence: self.sequence,
+            time_ns: now.as_nanos() as u64,
+            faults,
+            overruns: self.stats.overruns as u32,
+            q,
+            qdot_measured: self.joints.qdot,
+            qdot_command: cmd,
+            camera_twist: std::array::from_fn(|i| twist[i]),
+            corners: f.s,
+            desired: self.goal.s_star,
+            feature_age: secs(f.age),
+            error_norm,
+            period: secs(dt),
+            jitter: secs(late),
+            bus_time: secs(bus_time),
+            inference_time: secs(f.inference),
+        };
+        self.sink.publish(&state);
+        self.last_state = state;
+
+        let st = &mut self.stats;
+        st.cycles += 1;
+        if self.sequence > 0 {
+            st.period.push(secs(dt));
+        }
+        st.lateness.push(secs(late));
+        st.bus.push(secs(bus_time));
+        if f.fresh && !f.rejected {
+            st.inference.push(secs(f.inference));
+        }
+        if f.valid {
+            st.feature_age.push(secs(f.age));
+        }
+        st.cpu.push(secs(thread_cpu_time().saturating_sub(cpu0)));
+        self.sequence += 1;
+    }
+
+    fn enter_fault(&mut self, flags: u32, why: &str) {
+        if self.supervisor.mode() != Mode::Fault {
+            tracing::error!("fault: {why}; zero velocity until `ctl start`");
+        }
+        self.supervisor.fault(flags);
+    }
+
+    fn on_bus_error(&mut self, e: &BusError, faults: &mut u32) {
+        *faults |= fault::BUS;
+        self.bus_errors += 1;
+        if is_hardware_alert(e) {
+            *faults |= fault::SERVO_HARDWARE;
+            self.enter_fault(fault::SERVO_HARDWARE, &e.to_string());
+        } else if self.bus_errors >= self.settings.max_bus_errors
+            || matches!(e, BusError::FailureBudgetExhausted { .. })
+        {
+            self.enter_fault(fault::BUS, &e.to_string());
+        } else if self.bus_errors == 1 {
+            tracing::warn!("bus: {e}");
+        }
+    }
+
+    fn handle(&mut self, cmd: PendingCommand, error_norm: f64) {
+        let PendingCommand { request, reply } = cmd;
+        let ok = |message: String| Reply {
+            ok: true,
+            message,
+            status: None,
+        };
+        let refuse = |message: String| Reply {
+            ok: false,
+            message,
+            status: None,
+        };
+        let r = match request {
+            Request::Start => {
+                self.supervisor.start();
+                ok("servoing".into())
+            }
+            Request::Stop => {
+                self.supervisor.idle();
+                self.stop_requested = true;
+                ok("stopped".into())
+            }
+            Request::Hold => {
+                self.supervisor.idle();
+                ok("holding pose (idle)".into())
+            }
+            Request::Teach => {
+                if self.features.valid {
+                    self.goal.s_star = self.features.s;
+                    if let Some(z) = self.depths {
+                        self.goal.z_star = z;
+                    }
+                    ok("goal = current corners".into())
+                } else {
+                    refuse("no valid features to teach".into())
+                }
+            }
+            Request::SetDesired { corners } => {
+                let k = self.controller.intrinsics();
+                let [sx, sy] = self.settings.pixel_scale;
+                let mut s = [0.0; 8];
+                let mut bad = None;
+                for (i, c) in corners.iter().enumerate() {
+                    let (u, v) = (c[0] * sx, c[1] * sy);
+                    let inside = u.is_finite()
+                        && v.is_finite()
+                        && (0.0..=f64::from(k.width)).contains(&u)
+                        && (0.0..=f64::from(k.height)).contains(&v);
+                    if !inside && bad.is_none() {
+                        bad = Some(i);
+                    }
+                    s[2 * i] = u;
+                    s[2 * i + 1] = v;
+                }
+                match bad {
+                    Some(i) => refuse(format!(
+                        "corner {} ({}, {}) is outside the {}x{} image (config pixels)",
+                        i + 1,
+                        corners[i][0],
+                        corners[i][1],
+                        (f64::from(k.width) / sx).round(),
+                        (f64::from(k.height) / sy).round()
+                    )),
+                    None => {
+                        self.goal.s_star = s;
+                        ok("new goal set".into())
+                    }
+                }
+            }
+            Request::Status => Reply {
+                ok: true,
+                message: mode_name(self.supervisor.mode()).into(),
+                status: Some(StatusReport {
+                    mode: mode_name(self.supervisor.mode()).into(),
+                    error_norm_px: error_norm,
+                    sequence: self.sequence,
+                    faults: self.last_state.faults,
+                    q: self.joints.q,
+                    feature_age_s: secs(self.features.age),
+                }),
+            },
+        };
+        reply.send(r);
+    }
+}
+
+/// A hardware alert anywhere in the error (also inside an exhausted budget).
+fn is_hardware_alert(e: &BusError) -> bool {
+    match e {
+        BusError::Status { hardware_alert, .. } => *hardware_alert,
+        BusError::FailureBudgetExhausted { last, .. } => is_hardware_alert(last),
+        _ => false,
+    }
+}
+
+/// ‖s* − s‖.
+pub fn error_norm(s_star: &[f64; 8], s: &[f64; 8]) -> f64 {
+    s_star
+        .iter()
+        .zip(s)
+        .map(|(a, b)| (a - b) * (a - b))
+        .sum::<f64>()
+        .sqrt()
+}

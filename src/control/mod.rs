@@ -1,0 +1,26 @@
+//! The control side of the daemon: the fixed-rate loop, its supervisor
+//! and safety rules, the feature mailbox's consumer, and the vision thread
+//! that feeds it (DESIGN.md, data flow).
+//!
+//! - [`cycle`]: [`ControlLoop`], one `cycle()` per period (absolute
+//!   deadlines, no catch-up bursts).
+//! - [`supervisor`]: idle / servoing / converged / holding / fault.
+//! - [`safety`]: minimum camera height, limit re-check, goal dithering.
+//! - [`features`]: mailbox consumer: ageing, jump rejection, propagation.
+//! - [`vision`]: camera → detector → correspondence → mailbox.
+//! - [`rt`]: SCHED_FIFO / affinity / mlockall for the control thread.
+//! - [`stats`]: percentiles for the exit report.
+//! - [`sink`], [`commands`]: seams to telemetry and the operator socket
+//!   (local stand-ins until the `arm` and `ctl` branches land).
+
+pub mod commands;
+pub mod cycle;
+pub mod features;
+pub mod rt;
+pub mod safety;
+pub mod sink;
+pub mod stats;
+pub mod supervisor;
+pub mod vision;
+
+pub use cycle::{ControlLoop, LoopParts, LoopSettings, StopAfter};

@@ -1,0 +1,343 @@
+//! Wiring: from a [`Config`] to running parts (servo bus, vision, control
+//! loop, sinks), simulation mode, and the run itself.
+//!
+//! `--sim` starts the mock servo chain in-process on a pseudo-terminal,
+//! reading the daemon's own clock (stepped in `--lockstep`), and opens it
+//! with the real [`DynamixelBus`]: the driver's bytes go over a real pty to
+//! the mock. The truth detector reads the mock arm's true joint state.
+
+mod stamp_camera;
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+use std::time::Duration;
+
+use ibvs_sim::servos::{ChainConfig, MockChain, ServoSnapshot};
+
+pub use stamp_camera::StampCamera;
+
+use crate::clock::{Clock, MonotonicClock, StepClock};
+use crate::config::{Config, ConvertError, DesiredFeatures, DetectorKind, ServoBackend};
+use crate::control::commands::{CommandQueue, CommandSender};
+use crate::control::features::FeatureTracker;
+use crate::control::sink::{CsvSink, FanOut, StateSink};
+use crate::control::stats::LoopStats;
+use crate::control::vision::{self, VisionPipeline, VisionThread};
+use crate::control::{ControlLoop, LoopParts, LoopSettings, StopAfter, rt};
+use crate::detect::KeypointDetector;
+use crate::detect::truth::{self, TruthDetector, TruthFaults, TruthTarget};
+use crate::ibvs::{Controller, Goal, IbvsError};
+use crate::mailbox::mailbox;
+use crate::servo::{BusError, DynamixelBus, JointBus};
+
+/// Why the daemon could not be built or run.
+#[derive(Debug, thiserror::Error)]
+pub enum DaemonError {
+    /// A config section did not convert.
+    #[error(transparent)]
+    Convert(#[from] ConvertError),
+    /// The controller refused its settings.
+    #[error("controller: {0}")]
+    Controller(#[from] IbvsError),
+    /// The servo bus failed.
+    #[error(transparent)]
+    Bus(#[from] BusError),
+    /// The mock servo chain failed.
+    #[error(transparent)]
+    Sim(#[from] ibvs_sim::servos::SimError),
+    /// A thread or file could not be created.
+    #[error("{what}: {source}")]
+    Io {
+        /// What was being done.
+        what: String,
+        /// The error.
+        source: std::io::Error,
+    },
+    /// The config asks for something this build or mode cannot do.
+    #[error("{0}")]
+    Unsupported(String),
+    /// The goal cannot be computed.
+    #[error("goal: {0}")]
+    Goal(String),
+}
+
+/// Command-line level choices of `ibvsd run`.
+#[derive(Debug, Clone, Default)]
+pub struct RunOptions {
+    /// Run against the in-process mock servo chain (and sim camera).
+    pub sim: bool,
+    /// Stepped clock, one period per cycle, no sleeping.
+    pub lockstep: bool,
+    /// Start servoing at once (implied by `sim`).
+    pub autostart: bool,
+    /// Write every State as CSV here.
+    pub record: Option<PathBuf>,
+    /// Extra busy CPU per vision frame (benchmark load).
+    pub vision_load: Duration,
+}
+
+/// What a finished run measured.
+#[derive(Debug, Clone)]
+pub struct RunSummary {
+    /// Loop statistics.
+    pub stats: LoopStats,
+    /// Mock servo snapshots (joint ids in order) after the stop, sim only.
+    pub final_servos: Vec<ServoSnapshot>,
+    /// Vision frames processed.
+    pub frames: u64,
+}
+
+/// The assembled daemon.
+pub struct Daemon {
+    /// The control loop (tests step it with `cycle()`).
+    pub control: ControlLoop,
+    clock: Arc<dyn Clock>,
+    vision: Option<VisionPipeline>,
+    chain: Option<MockChain>,
+    joint_ids: [u8; 4],
+    truth_faults: Option<TruthFaults>,
+    commands: CommandSender,
+    loop_cfg: crate::config::LoopConfig,
+}
+
+impl std::fmt::Debug for Daemon {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Daemon")
+            .field("control", &self.control)
+            .field("sim", &self.chain.is_some())
+            .finish_non_exhaustive()
+    }
+}
+
+/// The sim scene's target as the truth detector sees it.
+pub fn sim_target(cfg: &Config) -> TruthTarget {
+    TruthTarget {
+        centre: cfg.sim.tea_bag_centre,
+        size: cfg.sim.tea_bag_size,
+        yaw: cfg.sim.tea_bag_yaw,
+    }
+}
+
+/// Transaction deadline used against the mock: the mock is a thread on a
+/// possibly loaded machine, not a servo, so a late reply should cost an
+/// overrun rather than a bus fault. Lockstep does not care about wall time.
+const SIM_DEADLINE_LOCKSTEP_US: u32 = 500_000;
+const SIM_DEADLINE_REALTIME_US: u32 = 20_000;
+
+impl Daemon {
+    /// Build every part from `cfg`; `extra_sink` also receives each State.
+    pub fn build(
+        cfg: &Config,
+        opts: &RunOptions,
+        extra_sink: Option<Box<dyn StateSink>>,
+    ) -> Result<Daemon, DaemonError> {
+        let sim = opts.sim || cfg.servo.backend == ServoBackend::Sim;
+        if opts.lockstep && !sim {
+            return Err(DaemonError::Unsupported(
+                "--lockstep needs the simulated servo chain (--sim)".into(),
+            ));
+        }
+        let step_clock = StepClock::new();
+        let clock: Arc<dyn Clock> = if opts.lockstep {
+            Arc::new(step_clock.clone())
+        } else {
+            Arc::new(MonotonicClock)
+        };
+        let arm = cfg.arm()?;
+        let limits = cfg.joint_limits()?;
+        let k = cfg.detector_intrinsics()?;
+        let target = sim_target(cfg);
+
+        // Servo bus (mock chain on a pty in sim).
+        let mut dcfg = cfg.dynamixel_config();
+        let chain = if sim {
+            let mut ids = cfg.servo.ids.to_vec();
+            ids.push(cfg.servo.gripper_id);
+            let chain_cfg = ChainConfig {
+                ids,
+                gripper_id: Some(cfg.servo.gripper_id),
+                baud: cfg.servo.baud,
+                initial_angles: (0..4)
+                    .map(|i| cfg.sim.q0[i] - cfg.robot.joint_offsets[i])
+                    .collect(),
+                joint_limits: cfg.robot.joint_limits.iter().map(|l| (l[0], l[1])).collect(),
+                ..ChainConfig::default()
+            };
+            let time: Arc<dyn ibvs_sim::TimeSource> = clock.clone();
+            let chain = MockChain::spawn(chain_cfg, time)?;
+            dcfg.port = chain.tty_path().to_path_buf();
+            dcfg.cycle_deadline_us = if opts.lockstep {
+                SIM_DEADLINE_LOCKSTEP_US
+            } else {
+                dcfg.cycle_deadline_us.max(SIM_DEADLINE_REALTIME_US)
+            };
+            // The barrier that makes the mock apply a goal before stepped
+            // time moves on (see DynamixelConfig::verify_goals).
+            dcfg.verify_goals = opts.lockstep;
+            Some(chain)
+        } else {
+            None
+        };
+        let mut bus = DynamixelBus::open(dcfg)?;
+        let joints_now = bus.read_state()?;
+
+        // Vision.
+        let (writer, reader) = mailbox(None);
+        let frame_period = (!opts.lockstep)
+            .then(|| Duration::from_secs_f64(1.0 / f64::from(cfg.camera.frame_rate.max(1))));
+        let (detector, camera, truth_faults): (Box<dyn KeypointDetector>, _, _) =
+            match cfg.detector.kind {
+                DetectorKind::Truth => {
+                    let chain = chain.as_ref().ok_or_else(|| {
+                        DaemonError::Unsupported(
+                            "detector.kind = \"truth\" needs the simulator (--sim)".into(),
+                        )
+                    })?;
+                    let d = TruthDetector::new(chain.arm(), arm, k, target);
+                    let f = d.faults();
+                    let cam = StampCamera::new(clock.clone(), [k.width, k.height], frame_period);
+                    (Box::new(d), Box::new(cam), Some(f))
+                }
+                other => {
+                    return Err(DaemonError::Unsupported(format!(
+                        "detector.kind = {other:?} is not wired into `run` in this build (truth only)"
+                    )));
+                }
+            };
+        let mut pipeline = VisionPipeline::new(camera, detector, writer);
+        pipeline.set_busy_work(opts.vision_load);
+        let vision_flags = pipeline.flags();
+
+        // Controller and goal.
+        let controller = Controller::new(arm, k, limits, cfg.controller_config()?)?;
+        let goal = match &cfg.ibvs.desired {
+            DesiredFeatures::Joints(q_star) => {
+                let (c, z) = truth::observe(&arm, &k, &target, q_star).ok_or_else(|| {
+                    DaemonError::Goal(format!(
+                        "the sim target is not fully in view at ibvs.desired.joints = {q_star:?}"
+                    ))
+                })?;
+                Goal {
+                    s_star: std::array::from_fn(|i| c[i / 2][i % 2]),
+                    z_star: z,
+                }
+            }
+            DesiredFeatures::Corners(c) => {
+                let [sx, sy] = cfg.pixel_scale();
+                let s_star = std::array::from_fn(|i| c[i / 2][i % 2] * if i % 2 == 0 { sx } else { sy });
+                // Z* only matters for the desired/mean interaction matrix:
+                // take the target plane's depth seen from the start pose.
+                let z_star = truth::observe(&arm, &k, &target, &joints_now.q)
+                    .map_or([0.3; 4], |(_, z)| z);
+                Goal { s_star, z_star }
+            }
+        };
+
+        let settings = LoopSettings {
+            autostart: opts.sim || opts.autostart,
+            ..LoopSettings::from_config(cfg)
+        };
+        let tracker = FeatureTracker::new(
+            reader,
+            k,
+            settings.feature_timeout,
+            settings.propagate,
+            settings.max_jump_px,
+        );
+        let mut sinks = FanOut::default();
+        if let Some(s) = extra_sink {
+            sinks.push(s);
+        }
+        if let Some(path) = &opts.record {
+            let csv = CsvSink::create(path).map_err(|source| DaemonError::Io {
+                what: format!("creating {}", path.display()),
+                source,
+            })?;
+            sinks.push(Box::new(csv));
+        }
+        let (commands, queue): (CommandSender, CommandQueue) = CommandQueue::channel();
+        let (loop_vision, thread_vision) = if opts.lockstep {
+            (Some(pipeline), None)
+        } else {
+            (None, Some(pipeline))
+        };
+        let control = ControlLoop::new(LoopParts {
+            clock: clock.clone(),
+            bus: Box::new(bus) as Box<dyn JointBus>,
+            tracker,
+            vision: loop_vision,
+            vision_flags,
+            controller,
+            goal,
+            sink: Box::new(sinks),
+            commands: queue,
+            settings,
+        });
+        Ok(Daemon {
+            control,
+            clock,
+            vision: thread_vision,
+            chain,
+            joint_ids: cfg.servo.ids,
+            truth_faults,
+            commands,
+            loop_cfg: cfg.control_loop.clone(),
+        })
+    }
+
+    /// The mock servo chain, in sim.
+    pub fn chain(&self) -> Option<&MockChain> {
+        self.chain.as_ref()
+    }
+
+    /// The truth detector's fault hook, when it is the detector.
+    pub fn truth_faults(&self) -> Option<&TruthFaults> {
+        self.truth_faults.as_ref()
+    }
+
+    /// Sender for operator commands (in-process; the socket server feeds
+    /// the same queue).
+    pub fn commands(&self) -> &CommandSender {
+        &self.commands
+    }
+
+    /// The shared clock.
+    pub fn clock(&self) -> &Arc<dyn Clock> {
+        &self.clock
+    }
+
+    /// Snapshots of the mock's joint servos (sim only).
+    pub fn servo_snapshots(&self) -> Vec<ServoSnapshot> {
+        self.chain.as_ref().map_or_else(Vec::new, |c| {
+            self.joint_ids
+                .iter()
+                .filter_map(|id| c.servo_snapshot(*id))
+                .collect()
+        })
+    }
+
+    /// Run: vision thread (real time), real-time settings on the calling
+    /// (control) thread, the loop until `until` or `stop`, then zero
+    /// velocity on every joint.
+    pub fn run(mut self, until: StopAfter, stop: &AtomicBool) -> Result<RunSummary, DaemonError> {
+        let thread: Option<VisionThread> = match self.vision.take() {
+            Some(p) => Some(vision::spawn(p).map_err(|source| DaemonError::Io {
+                what: "spawning the vision thread".into(),
+                source,
+            })?),
+            None => None,
+        };
+        for w in rt::apply_to_current_thread(&self.loop_cfg) {
+            tracing::warn!("{w}");
+        }
+        let result = self.control.run(until, stop);
+        let frames = thread.and_then(|t| t.stop()).map_or(0, |p| p.frames());
+        result?;
+        Ok(RunSummary {
+            stats: self.control.stats().clone(),
+            final_servos: self.servo_snapshots(),
+            frames,
+        })
+    }
+}
