@@ -33,6 +33,11 @@ enum Command {
     /// Run the paper's IBVS experiment on the kinematic simulator (true
     /// depths, exact features) and print the error decay.
     Experiment(ExperimentArgs),
+    /// Run the daemon: control loop, vision, servo bus (or the simulator).
+    Run(RunArgs),
+    /// Timing benchmark: the real-time sim's control loop against a bare
+    /// clock_nanosleep timer at the same period, in the same run.
+    BenchLoop(BenchLoopArgs),
 }
 
 /// Why a subcommand failed, and with which exit code.
@@ -63,6 +68,8 @@ impl Command {
         match self {
             Command::CheckConfig(args) => args.run(),
             Command::Experiment(args) => args.run(),
+            Command::Run(args) => args.run(),
+            Command::BenchLoop(args) => args.run(),
         }
     }
 }
@@ -137,6 +144,125 @@ impl ExperimentArgs {
             "joint held by a limit in {} steps, speed saturated in {} steps",
             result.held_steps, result.saturated_steps
         );
+        Ok(())
+    }
+}
+
+/// Default config of the daemon on a robot.
+const DEFAULT_CONFIG: &str = "/etc/ibvsd/ibvsd.toml";
+
+#[derive(Debug, Args)]
+struct RunArgs {
+    /// Config file; default /etc/ibvsd/ibvsd.toml, or with --sim the
+    /// embedded simulator config.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Simulate: mock servo chain on a pty (the real driver talks to it)
+    /// and the sim camera/truth detector; servoing starts at once.
+    #[arg(long)]
+    sim: bool,
+    /// Stepped clock: each cycle advances exactly one period, vision runs
+    /// synchronously every sim.render_every cycles, no sleeping.
+    #[arg(long, requires = "sim")]
+    lockstep: bool,
+    /// Stop after this many seconds (loop time).
+    #[arg(long, conflicts_with = "iterations", value_name = "S")]
+    duration: Option<f64>,
+    /// Stop after this many control cycles.
+    #[arg(long, value_name = "N")]
+    iterations: Option<u64>,
+    /// Write every cycle's State as CSV.
+    #[arg(long, value_name = "FILE.csv")]
+    record: Option<PathBuf>,
+    /// Start servoing at once instead of waiting for `ctl start`.
+    #[arg(long)]
+    autostart: bool,
+}
+
+impl RunArgs {
+    fn run(self) -> Outcome {
+        use ibvsd::control::StopAfter;
+        let config = match (&self.config, self.sim) {
+            (Some(path), _) => Config::load(path)?,
+            (None, true) => Config::embedded_sim()?,
+            (None, false) => Config::load(DEFAULT_CONFIG)?,
+        };
+        let until = match (self.duration, self.iterations) {
+            (Some(d), _) if !(d.is_finite() && d >= 0.0) => {
+                return Err(anyhow::anyhow!("--duration {d}: must be a number of seconds ≥ 0").into());
+            }
+            (Some(d), _) => StopAfter::Duration(std::time::Duration::from_secs_f64(d)),
+            (None, Some(n)) => StopAfter::Iterations(n),
+            (None, None) => StopAfter::Never,
+        };
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        {
+            let stop = stop.clone();
+            ctrlc::set_handler(move || stop.store(true, std::sync::atomic::Ordering::Release))
+                .map_err(|e| anyhow::anyhow!("installing the SIGINT/SIGTERM handler: {e}"))?;
+        }
+        let opts = ibvsd::daemon::RunOptions {
+            sim: self.sim,
+            lockstep: self.lockstep,
+            autostart: self.autostart,
+            record: self.record.clone(),
+            ..Default::default()
+        };
+        let daemon = ibvsd::daemon::Daemon::build(&config, &opts, None)
+            .map_err(|e| Failure::Runtime(e.into()))?;
+        tracing::info!(
+            "running: sim = {}, lockstep = {}, {:?}",
+            self.sim,
+            self.lockstep,
+            until
+        );
+        let summary = daemon
+            .run(until, &stop)
+            .map_err(|e| Failure::Runtime(e.into()))?;
+        println!("{}", summary.stats.report());
+        if !summary.final_servos.is_empty() {
+            let goals: Vec<String> = summary
+                .final_servos
+                .iter()
+                .map(|s| format!("{}={}", s.id, s.goal_velocity))
+                .collect();
+            println!("sim: final goal velocity (register units) {}", goals.join(" "));
+        }
+        Ok(())
+    }
+}
+
+#[derive(Debug, Args)]
+struct BenchLoopArgs {
+    /// Config file; default the embedded simulator config.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Seconds to run.
+    #[arg(long, default_value_t = 20.0)]
+    duration: f64,
+    /// Busy CPU per vision frame, ms (stands in for inference load).
+    #[arg(long, default_value_t = 20.0)]
+    vision_load_ms: f64,
+}
+
+impl BenchLoopArgs {
+    fn run(self) -> Outcome {
+        let config = match &self.config {
+            Some(path) => Config::load(path)?,
+            None => Config::embedded_sim()?,
+        };
+        if !(self.duration.is_finite() && self.duration > 0.0)
+            || !(self.vision_load_ms.is_finite() && self.vision_load_ms >= 0.0)
+        {
+            return Err(anyhow::anyhow!("--duration must be > 0 and --vision-load-ms ≥ 0").into());
+        }
+        let r = ibvsd::daemon::bench::run(
+            &config,
+            std::time::Duration::from_secs_f64(self.duration),
+            std::time::Duration::from_secs_f64(self.vision_load_ms / 1e3),
+        )
+        .map_err(|e| Failure::Runtime(e.into()))?;
+        print!("{}", r.table());
         Ok(())
     }
 }

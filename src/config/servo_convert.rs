@@ -15,9 +15,12 @@ impl Config {
     /// `robot.joint_signs`), `safety.max_bus_errors` becomes the driver's
     /// failure budget (so the driver itself reports a dead bus as
     /// `FailureBudgetExhausted`), `safety.torque_off_on_stop` its stop policy.
-    /// `verify_goals` is left off (one more transaction per cycle); lockstep
-    /// simulation turns it on, because it is the barrier that makes the
-    /// mock apply each goal before simulated time moves on.
+    /// `verify_goals` is on: a sync write gets no status, so reading the
+    /// goals back is the only way to notice a servo that refuses them (a
+    /// tripped bus watchdog after a stall, an out-of-range goal) instead of
+    /// servoing on, believing the arm moves. It costs one more transaction
+    /// per cycle (≈ 0.8 ms at 1 Mbps, inside a 5 ms period), and it is also
+    /// the barrier lockstep simulation needs.
     pub fn dynamixel_config(&self) -> DynamixelConfig {
         let s = &self.servo;
         DynamixelConfig {
@@ -33,7 +36,7 @@ impl Config {
             cycle_deadline_us: s.cycle_deadline_us,
             drive_mode: 0,
             torque_off_on_stop: self.safety.torque_off_on_stop,
-            verify_goals: false,
+            verify_goals: true,
             failure_budget: self.safety.max_bus_errors,
             ..DynamixelConfig::default()
         }
@@ -54,5 +57,6 @@ mod tests {
         assert_eq!(d.bus_watchdog_ms, 100);
         assert_eq!(d.failure_budget, 5);
         assert!(!d.torque_off_on_stop);
+        assert!(d.verify_goals);
     }
 }

@@ -32,6 +32,22 @@ use crate::ibvs::{Controller, Goal, IbvsError};
 use crate::servo::{BusError, JointBus, JointState, N_JOINTS};
 use crate::telemetry::{Mode, State, fault};
 
+/// The servo chain as the loop needs it: [`JointBus`] plus recovery.
+pub trait LoopBus: JointBus {
+    /// Bring the chain back after a fault (operator `start`): re-run the
+    /// start-up sequence, which clears a tripped bus watchdog and fails on
+    /// a latched hardware error. Default: nothing to do.
+    fn recover(&mut self) -> Result<(), BusError> {
+        Ok(())
+    }
+}
+
+impl LoopBus for crate::servo::DynamixelBus {
+    fn recover(&mut self) -> Result<(), BusError> {
+        self.start_up()
+    }
+}
+
 /// Loop settings, in the controller's units (detector pixels, seconds).
 #[derive(Debug, Clone, PartialEq)]
 pub struct LoopSettings {
@@ -117,7 +133,7 @@ pub struct LoopParts {
     /// The shared clock (stepped in lockstep).
     pub clock: Arc<dyn Clock>,
     /// The servo chain.
-    pub bus: Box<dyn JointBus>,
+    pub bus: Box<dyn LoopBus>,
     /// Features from the vision side.
     pub tracker: FeatureTracker,
     /// Lockstep only: the vision pipeline, run synchronously.
@@ -139,7 +155,7 @@ pub struct LoopParts {
 /// The control loop.
 pub struct ControlLoop {
     clock: Arc<dyn Clock>,
-    bus: Box<dyn JointBus>,
+    bus: Box<dyn LoopBus>,
     tracker: FeatureTracker,
     vision: Option<VisionPipeline>,
     vision_flags: VisionFlags,
@@ -298,7 +314,6 @@ impl ControlLoop {
         let read_ok = match self.bus.read_state() {
             Ok(js) => {
                 self.joints = js;
-                self.bus_errors = 0;
                 true
             }
             Err(e) => {
@@ -399,6 +414,9 @@ impl ControlLoop {
             self.on_bus_error(&e, &mut faults);
         }
         let bus_time = read_time + t_write.elapsed();
+        if faults & fault::BUS == 0 {
+            self.bus_errors = 0;
+        }
 
         // Publish.
         let mode = self.supervisor.mode();
@@ -453,16 +471,55 @@ impl ControlLoop {
         self.supervisor.fault(flags);
     }
 
+    /// On a bus fault, read the servos' health once to say why (a tripped
+    /// watchdog, a latched hardware error). Slow (one long transaction),
+    /// so only on entering fault.
+    fn diagnose(&mut self) -> u32 {
+        let mut flags = 0;
+        match self.bus.health() {
+            Ok(h) => {
+                for s in h {
+                    if s.bus_watchdog < 0 {
+                        flags |= fault::WATCHDOG;
+                        tracing::error!("servo {}: bus watchdog tripped", s.id);
+                    }
+                    if s.hardware_error != 0 {
+                        flags |= fault::SERVO_HARDWARE;
+                        tracing::error!("servo {}: hardware error {:#04x}", s.id, s.hardware_error);
+                    }
+                }
+            }
+            Err(e) => tracing::error!("servo health unreadable: {e}"),
+        }
+        flags
+    }
+
+    /// A failed transaction. Cycles with any failure count towards
+    /// `max_bus_errors` in a row (a read that works while every write is
+    /// refused is still a failing bus).
     fn on_bus_error(&mut self, e: &BusError, faults: &mut u32) {
+        if *faults & fault::BUS == 0 {
+            self.bus_errors += 1;
+        }
         *faults |= fault::BUS;
-        self.bus_errors += 1;
         if is_hardware_alert(e) {
             *faults |= fault::SERVO_HARDWARE;
             self.enter_fault(fault::SERVO_HARDWARE, &e.to_string());
         } else if self.bus_errors >= self.settings.max_bus_errors
-            || matches!(e, BusError::FailureBudgetExhausted { .. })
+            || matches!(
+                e,
+                BusError::FailureBudgetExhausted { .. } | BusError::GoalRefused { .. }
+            )
         {
-            self.enter_fault(fault::BUS, &e.to_string());
+            // A refused goal is not line noise: the servo is in a state
+            // (tripped watchdog, torque off) where it will not move.
+            let why = if self.supervisor.mode() != Mode::Fault {
+                self.diagnose()
+            } else {
+                0
+            };
+            *faults |= why;
+            self.enter_fault(fault::BUS | why, &e.to_string());
         } else if self.bus_errors == 1 {
             tracing::warn!("bus: {e}");
         }
@@ -481,6 +538,16 @@ impl ControlLoop {
             status: None,
         };
         let r = match request {
+            Request::Start if self.supervisor.mode() == Mode::Fault => {
+                match self.bus.recover() {
+                    Ok(()) => {
+                        self.bus_errors = 0;
+                        self.supervisor.start();
+                        ok("fault cleared (servos restarted); servoing".into())
+                    }
+                    Err(e) => refuse(format!("still in fault: servo restart failed: {e}")),
+                }
+            }
             Request::Start => {
                 self.supervisor.start();
                 ok("servoing".into())

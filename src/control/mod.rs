@@ -23,4 +23,4 @@ pub mod stats;
 pub mod supervisor;
 pub mod vision;
 
-pub use cycle::{ControlLoop, LoopParts, LoopSettings, StopAfter};
+pub use cycle::{ControlLoop, LoopBus, LoopParts, LoopSettings, StopAfter};

@@ -6,6 +6,7 @@
 //! with the real [`DynamixelBus`]: the driver's bytes go over a real pty to
 //! the mock. The truth detector reads the mock arm's true joint state.
 
+pub mod bench;
 mod stamp_camera;
 
 use std::path::PathBuf;
@@ -29,6 +30,7 @@ use crate::detect::KeypointDetector;
 use crate::detect::truth::{self, TruthDetector, TruthFaults, TruthTarget};
 use crate::ibvs::{Controller, Goal, IbvsError};
 use crate::mailbox::mailbox;
+use crate::control::LoopBus;
 use crate::servo::{BusError, DynamixelBus, JointBus};
 
 /// Why the daemon could not be built or run.
@@ -172,9 +174,8 @@ impl Daemon {
             } else {
                 dcfg.cycle_deadline_us.max(SIM_DEADLINE_REALTIME_US)
             };
-            // The barrier that makes the mock apply a goal before stepped
-            // time moves on (see DynamixelConfig::verify_goals).
-            dcfg.verify_goals = opts.lockstep;
+            // verify_goals stays on: in lockstep it is the barrier that
+            // makes the mock apply a goal before stepped time moves on.
             Some(chain)
         } else {
             None
@@ -264,7 +265,7 @@ impl Daemon {
         };
         let control = ControlLoop::new(LoopParts {
             clock: clock.clone(),
-            bus: Box::new(bus) as Box<dyn JointBus>,
+            bus: Box::new(bus) as Box<dyn LoopBus>,
             tracker,
             vision: loop_vision,
             vision_flags,
