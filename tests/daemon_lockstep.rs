@@ -1,12 +1,18 @@
-//! The paper's experiment through the whole daemon in lockstep: real
-//! Dynamixel driver ↔ mock chain on a pty, truth detector, stepped clock.
+//! The whole daemon in lockstep: the real Dynamixel driver talks to the
+//! mock chain over a pty, the truth detector reads the mock arm's true
+//! joints, and the stepped clock advances exactly one period per cycle.
+//! Assertions are on simulated time and cycle counts only.
 
 use std::time::Duration;
 
+use ibvs_sim::servos::{GoalItem, GoalSource, hw_error};
 use ibvsd::config::Config;
+use ibvsd::control::commands::Request;
 use ibvsd::control::sink::VecSink;
 use ibvsd::daemon::{Daemon, RunOptions};
-use ibvsd::telemetry::{Mode, State};
+use ibvsd::telemetry::{Mode, State, fault};
+
+const DT_NS: u64 = 5_000_000;
 
 fn lockstep(cfg: &Config) -> (Daemon, VecSink) {
     let sink = VecSink::new();
@@ -19,25 +25,209 @@ fn lockstep(cfg: &Config) -> (Daemon, VecSink) {
     (d, sink)
 }
 
-#[test]
-fn papers_experiment_converges_monotonically() {
+/// The embedded config with a convergence threshold below the paper's
+/// final error: with the embedded 4 px (1 px at 320×180) the supervisor
+/// rightly stops at ≈ 0.65 px, and the paper's run goes on for 1500 steps.
+fn paper_config() -> Config {
     let mut cfg = Config::embedded_sim().unwrap();
     cfg.ibvs.convergence_px = 0.2;
-    let (mut d, sink) = lockstep(&cfg);
-    for _ in 0..1500 {
+    cfg
+}
+
+fn run(d: &mut Daemon, cycles: usize) {
+    for _ in 0..cycles {
         d.control.cycle();
     }
-    let states: Vec<State> = sink.states();
-    for s in states.iter().step_by(100) {
-        eprintln!("{} {:?} {:.4} {:?}", s.sequence, Mode::from_u8(s.mode), s.error_norm, s.qdot_command);
-    }
-    let last = states.last().unwrap();
-    eprintln!("last {:?} {:.5}", Mode::from_u8(last.mode), last.error_norm);
+}
+
+fn mode(s: &State) -> Mode {
+    Mode::from_u8(s.mode)
+}
+
+#[test]
+fn papers_experiment_converges_monotonically() {
+    let cfg = paper_config();
+    assert_eq!(cfg.ibvs.gain.value(0.0), 1.0);
+    assert_eq!(cfg.control_loop.period(), Duration::from_millis(5));
+    let (mut d, sink) = lockstep(&cfg);
+    run(&mut d, 1500);
+    let states = sink.states();
     assert_eq!(states.len(), 1500);
-    let mut worst: f64 = 0.0;
-    for w in states[50..].windows(2) {
-        worst = worst.max(w[1].error_norm - w[0].error_norm);
+    for (i, s) in states.iter().enumerate() {
+        assert_eq!(s.sequence, i as u64, "no gaps");
+        assert_eq!(s.time_ns, i as u64 * DT_NS, "one period per cycle");
+        assert_eq!(mode(s), Mode::Servoing, "cycle {i}");
+        assert_eq!(s.features_valid, 1);
+        assert_eq!(s.overruns, 0);
     }
-    eprintln!("largest increase after 50: {worst:e}");
-    let _ = Duration::ZERO;
+    let e0 = states[0].error_norm;
+    assert!((80.0..95.0).contains(&e0), "starts ≈ 88 px: {e0}");
+    let last = states.last().unwrap().error_norm;
+    assert!(last < 0.1, "final ‖e‖ = {last} px");
+    // Monotone after the first 50 iterations. The goal-velocity register
+    // has 0.024 rad/s steps (dithered, see control::safety::Dither), which
+    // leaves a ripple of a few hundredths of a pixel per step; beyond it
+    // the error must never grow, and no 50-cycle block's worst error may
+    // exceed the previous block's. (Near the goal the dithered rate is one
+    // register step every few dozen cycles, so the error is a staircase:
+    // equal blocks are possible, rising ones are not.)
+    for w in states[50..].windows(2) {
+        let rise = w[1].error_norm - w[0].error_norm;
+        assert!(rise < 0.05, "cycle {}: ‖e‖ rose by {rise} px", w[1].sequence);
+    }
+    let blocks: Vec<f64> = states[50..]
+        .chunks(50)
+        .map(|c| c.iter().map(|s| s.error_norm).fold(0.0, f64::max))
+        .collect();
+    for (i, w) in blocks.windows(2).enumerate() {
+        assert!(w[1] <= w[0], "block {}: {} > {}", i + 1, w[1], w[0]);
+    }
+    assert!(blocks.last().unwrap() * 100.0 < blocks[0], "{blocks:?}");
+    // Roughly e^(−λt): at t = 2.5 s within a factor 2 of e0·e^(−2.5).
+    let e_mid = states[500].error_norm;
+    let model = e0 * (-2.5f64).exp();
+    assert!(e_mid > model / 2.0 && e_mid < model * 2.0, "{e_mid} vs {model}");
+    d.control.shutdown().unwrap();
+    for s in d.servo_snapshots() {
+        assert_eq!(s.goal_velocity, 0, "servo {} stopped", s.id);
+        assert!(s.torque_enabled, "torque stays on");
+    }
+}
+
+#[test]
+fn feature_loss_holds_at_the_timeout_and_resumes() {
+    let cfg = paper_config();
+    let timeout = Duration::from_secs_f64(cfg.ibvs.feature_timeout_s);
+    assert_eq!(timeout, Duration::from_millis(500));
+    let (mut d, sink) = lockstep(&cfg);
+    run(&mut d, 100);
+    d.truth_faults().unwrap().set_blind(true);
+    run(&mut d, 200);
+    d.truth_faults().unwrap().set_blind(false);
+    run(&mut d, 1700);
+    let states = sink.states();
+    // Last detection at cycle 99; features valid while age ≤ 0.5 s, i.e.
+    // through cycle 199; holding from cycle 200, exactly one cycle after.
+    for s in &states[100..200] {
+        assert_eq!(mode(s), Mode::Servoing, "cycle {}: propagated features", s.sequence);
+    }
+    let hold_from = 200;
+    for s in &states[hold_from..300] {
+        assert_eq!(mode(s), Mode::Holding, "cycle {}", s.sequence);
+        assert_eq!(s.features_valid, 0);
+        assert_ne!(s.faults & fault::STALE_FEATURES, 0);
+        assert_eq!(s.qdot_command, [0.0; 4]);
+    }
+    // On the wire: every velocity goal from the first holding cycle until
+    // sight returns is zero, for every joint.
+    let t_hold = Duration::from_nanos(hold_from as u64 * DT_NS);
+    let t_back = Duration::from_nanos(300 * DT_NS);
+    let log = d.chain().unwrap().goal_log();
+    let held: Vec<_> = log
+        .iter()
+        .filter(|r| {
+            r.item == GoalItem::Velocity
+                && r.source == GoalSource::Wire
+                && r.time >= t_hold
+                && r.time < t_back
+        })
+        .collect();
+    assert_eq!(held.len(), 100 * 4, "one zero goal per joint per holding cycle");
+    assert!(held.iter().all(|r| r.value == 0 && r.applied), "{held:?}");
+    // Sight returns at cycle 300: servoing again at once, and converging.
+    assert_eq!(mode(&states[300]), Mode::Servoing);
+    let last = states.last().unwrap();
+    assert!(matches!(mode(last), Mode::Servoing | Mode::Converged));
+    assert!(last.error_norm < 0.1, "final ‖e‖ = {}", last.error_norm);
+}
+
+#[test]
+fn servo_hardware_error_is_a_fault_with_zero_velocity() {
+    let cfg = paper_config();
+    let (mut d, sink) = lockstep(&cfg);
+    run(&mut d, 100);
+    let moving = d.servo_snapshots().iter().any(|s| s.goal_velocity != 0);
+    assert!(moving, "servoing before the fault");
+    d.chain()
+        .unwrap()
+        .faults()
+        .inject_hardware_error(12, hw_error::OVERLOAD);
+    run(&mut d, 50);
+    let states = sink.states();
+    let s = &states[100];
+    assert_eq!(mode(s), Mode::Fault, "fault on the next cycle");
+    assert_ne!(s.faults & fault::SERVO_HARDWARE, 0);
+    for s in &states[100..] {
+        assert_eq!(mode(s), Mode::Fault);
+        assert_eq!(s.qdot_command, [0.0; 4]);
+    }
+    for s in d.servo_snapshots() {
+        if s.id != 12 {
+            assert_eq!(s.goal_velocity, 0, "servo {} stopped", s.id);
+            assert_eq!(s.present_velocity, 0, "servo {} at rest", s.id);
+        }
+    }
+    // Start cannot clear a latched hardware error: restart fails, still fault.
+    let reply = d.commands().send(Request::Start);
+    d.control.cycle();
+    let r = reply.try_recv().expect("answered within the cycle");
+    assert!(!r.ok, "{r:?}");
+    assert!(r.message.contains("12"), "names the servo: {}", r.message);
+    d.control.cycle();
+    assert_eq!(d.control.mode(), Mode::Fault);
+}
+
+#[test]
+fn operator_commands_change_mode_and_goal() {
+    let cfg = Config::embedded_sim().unwrap();
+    let (mut d, sink) = lockstep(&cfg);
+    run(&mut d, 20);
+    let status = d.commands().send(Request::Status);
+    d.control.cycle();
+    let r = status.try_recv().unwrap();
+    assert!(r.ok);
+    assert_eq!(r.status.as_ref().unwrap().mode, "servoing");
+
+    // A goal corner outside the 1280×720 config image is refused, goal unchanged.
+    let before = *d.control.goal();
+    let bad = d.commands().send(Request::SetDesired {
+        corners: [[100.0, 100.0], [2000.0, 100.0], [200.0, 200.0], [100.0, 200.0]],
+    });
+    d.control.cycle();
+    let r = bad.try_recv().unwrap();
+    assert!(!r.ok && r.message.contains("corner 2"), "{r:?}");
+    assert_eq!(d.control.goal().s_star, before.s_star);
+
+    // Hold: idle, zero velocity.
+    let hold = d.commands().send(Request::Hold);
+    run(&mut d, 2);
+    assert!(hold.try_recv().unwrap().ok);
+    assert_eq!(d.control.mode(), Mode::Idle);
+    assert_eq!(d.control.last_state().qdot_command, [0.0; 4]);
+    for s in d.servo_snapshots() {
+        assert_eq!(s.goal_velocity, 0);
+    }
+    // Teach the current view, start: already at the goal, so it converges
+    // after the dwell without moving.
+    let teach = d.commands().send(Request::Teach);
+    let start = d.commands().send(Request::Start);
+    d.control.cycle();
+    assert!(teach.try_recv().unwrap().ok);
+    assert!(start.try_recv().unwrap().ok);
+    run(&mut d, 110);
+    assert_eq!(d.control.mode(), Mode::Converged);
+    // SetDesired in config pixels (×1/4 to the 320×180 detector).
+    let c = [[400.0, 200.0], [800.0, 200.0], [800.0, 500.0], [400.0, 500.0]];
+    let set = d.commands().send(Request::SetDesired { corners: c });
+    d.control.cycle();
+    assert!(set.try_recv().unwrap().ok);
+    assert_eq!(d.control.goal().s_star[2], 200.0);
+    assert_eq!(d.control.goal().s_star[5], 125.0);
+    // Far from the new goal: back to servoing.
+    d.control.cycle();
+    assert_eq!(d.control.mode(), Mode::Servoing);
+    let states = sink.states();
+    for w in states.windows(2) {
+        assert_eq!(w[1].sequence, w[0].sequence + 1);
+    }
 }
