@@ -189,7 +189,9 @@ impl RunArgs {
         };
         let until = match (self.duration, self.iterations) {
             (Some(d), _) if !(d.is_finite() && d >= 0.0) => {
-                return Err(anyhow::anyhow!("--duration {d}: must be a number of seconds ≥ 0").into());
+                return Err(
+                    anyhow::anyhow!("--duration {d}: must be a number of seconds ≥ 0").into(),
+                );
             }
             (Some(d), _) => StopAfter::Duration(std::time::Duration::from_secs_f64(d)),
             (None, Some(n)) => StopAfter::Iterations(n),
@@ -226,7 +228,10 @@ impl RunArgs {
                 .iter()
                 .map(|s| format!("{}={}", s.id, s.goal_velocity))
                 .collect();
-            println!("sim: final goal velocity (register units) {}", goals.join(" "));
+            println!(
+                "sim: final goal velocity (register units) {}",
+                goals.join(" ")
+            );
         }
         Ok(())
     }
@@ -251,9 +256,9 @@ impl BenchLoopArgs {
             Some(path) => Config::load(path)?,
             None => Config::embedded_sim()?,
         };
-        if !(self.duration.is_finite() && self.duration > 0.0)
-            || !(self.vision_load_ms.is_finite() && self.vision_load_ms >= 0.0)
-        {
+        let duration_ok = self.duration.is_finite() && self.duration > 0.0;
+        let load_ok = self.vision_load_ms.is_finite() && self.vision_load_ms >= 0.0;
+        if !(duration_ok && load_ok) {
             return Err(anyhow::anyhow!("--duration must be > 0 and --vision-load-ms ≥ 0").into());
         }
         let r = ibvsd::daemon::bench::run(

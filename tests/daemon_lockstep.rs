@@ -73,7 +73,11 @@ fn papers_experiment_converges_monotonically() {
     // equal blocks are possible, rising ones are not.)
     for w in states[50..].windows(2) {
         let rise = w[1].error_norm - w[0].error_norm;
-        assert!(rise < 0.05, "cycle {}: ‖e‖ rose by {rise} px", w[1].sequence);
+        assert!(
+            rise < 0.05,
+            "cycle {}: ‖e‖ rose by {rise} px",
+            w[1].sequence
+        );
     }
     let blocks: Vec<f64> = states[50..]
         .chunks(50)
@@ -86,7 +90,10 @@ fn papers_experiment_converges_monotonically() {
     // Roughly e^(−λt): at t = 2.5 s within a factor 2 of e0·e^(−2.5).
     let e_mid = states[500].error_norm;
     let model = e0 * (-2.5f64).exp();
-    assert!(e_mid > model / 2.0 && e_mid < model * 2.0, "{e_mid} vs {model}");
+    assert!(
+        e_mid > model / 2.0 && e_mid < model * 2.0,
+        "{e_mid} vs {model}"
+    );
     d.control.shutdown().unwrap();
     for s in d.servo_snapshots() {
         assert_eq!(s.goal_velocity, 0, "servo {} stopped", s.id);
@@ -109,7 +116,12 @@ fn feature_loss_holds_at_the_timeout_and_resumes() {
     // Last detection at cycle 99; features valid while age ≤ 0.5 s, i.e.
     // through cycle 199; holding from cycle 200, exactly one cycle after.
     for s in &states[100..200] {
-        assert_eq!(mode(s), Mode::Servoing, "cycle {}: propagated features", s.sequence);
+        assert_eq!(
+            mode(s),
+            Mode::Servoing,
+            "cycle {}: propagated features",
+            s.sequence
+        );
     }
     let hold_from = 200;
     for s in &states[hold_from..300] {
@@ -132,7 +144,11 @@ fn feature_loss_holds_at_the_timeout_and_resumes() {
                 && r.time < t_back
         })
         .collect();
-    assert_eq!(held.len(), 100 * 4, "one zero goal per joint per holding cycle");
+    assert_eq!(
+        held.len(),
+        100 * 4,
+        "one zero goal per joint per holding cycle"
+    );
     assert!(held.iter().all(|r| r.value == 0 && r.applied), "{held:?}");
     // Sight returns at cycle 300: servoing again at once, and converging.
     assert_eq!(mode(&states[300]), Mode::Servoing);
@@ -191,7 +207,12 @@ fn operator_commands_change_mode_and_goal() {
     // A goal corner outside the 1280×720 config image is refused, goal unchanged.
     let before = *d.control.goal();
     let bad = d.commands().send(Request::SetDesired {
-        corners: [[100.0, 100.0], [2000.0, 100.0], [200.0, 200.0], [100.0, 200.0]],
+        corners: [
+            [100.0, 100.0],
+            [2000.0, 100.0],
+            [200.0, 200.0],
+            [100.0, 200.0],
+        ],
     });
     d.control.cycle();
     let r = bad.try_recv().unwrap();
@@ -217,7 +238,12 @@ fn operator_commands_change_mode_and_goal() {
     run(&mut d, 110);
     assert_eq!(d.control.mode(), Mode::Converged);
     // SetDesired in config pixels (×1/4 to the 320×180 detector).
-    let c = [[400.0, 200.0], [800.0, 200.0], [800.0, 500.0], [400.0, 500.0]];
+    let c = [
+        [400.0, 200.0],
+        [800.0, 200.0],
+        [800.0, 500.0],
+        [400.0, 500.0],
+    ];
     let set = d.commands().send(Request::SetDesired { corners: c });
     d.control.cycle();
     assert!(set.try_recv().unwrap().ok);

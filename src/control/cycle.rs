@@ -121,7 +121,9 @@ impl StopAfter {
         const MAX: usize = 1 << 20;
         match *self {
             StopAfter::Iterations(n) => (n as usize).min(MAX),
-            StopAfter::Duration(d) => ((d.as_secs_f64() / period.as_secs_f64()) as usize + 16).min(MAX),
+            StopAfter::Duration(d) => {
+                ((d.as_secs_f64() / period.as_secs_f64()) as usize + 16).min(MAX)
+            }
             StopAfter::Never => MAX,
         }
     }
@@ -304,7 +306,9 @@ impl ControlLoop {
         let mut faults = 0u32;
 
         if let Some(v) = &mut self.vision
-            && self.sequence.is_multiple_of(u64::from(self.settings.render_every))
+            && self
+                .sequence
+                .is_multiple_of(u64::from(self.settings.render_every))
         {
             v.run_once();
         }
@@ -538,16 +542,14 @@ impl ControlLoop {
             status: None,
         };
         let r = match request {
-            Request::Start if self.supervisor.mode() == Mode::Fault => {
-                match self.bus.recover() {
-                    Ok(()) => {
-                        self.bus_errors = 0;
-                        self.supervisor.start();
-                        ok("fault cleared (servos restarted); servoing".into())
-                    }
-                    Err(e) => refuse(format!("still in fault: servo restart failed: {e}")),
+            Request::Start if self.supervisor.mode() == Mode::Fault => match self.bus.recover() {
+                Ok(()) => {
+                    self.bus_errors = 0;
+                    self.supervisor.start();
+                    ok("fault cleared (servos restarted); servoing".into())
                 }
-            }
+                Err(e) => refuse(format!("still in fault: servo restart failed: {e}")),
+            },
             Request::Start => {
                 self.supervisor.start();
                 ok("servoing".into())

@@ -32,7 +32,8 @@ pub fn apply_to_current_thread(cfg: &LoopConfig) -> Vec<String> {
             unsafe { libc::CPU_SET(c, &mut set) };
         }
         // SAFETY: pid 0 = the calling thread; set is a valid cpu_set_t.
-        let rc = unsafe { libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) };
+        let rc =
+            unsafe { libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) };
         if rc != 0 {
             warnings.push(format!(
                 "CPU affinity {cpus:?} not applied ({})",
@@ -45,7 +46,8 @@ pub fn apply_to_current_thread(cfg: &LoopConfig) -> Vec<String> {
             sched_priority: i32::from(cfg.rt_priority),
         };
         // SAFETY: pthread_self() is the calling thread; param is valid.
-        let rc = unsafe { libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &param) };
+        let rc =
+            unsafe { libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &param) };
         if rc != 0 {
             warnings.push(format!(
                 "SCHED_FIFO priority {} not applied ({}); running with normal scheduling (needs CAP_SYS_NICE or LimitRTPRIO)",

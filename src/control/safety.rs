@@ -55,14 +55,17 @@ pub fn filter(
         let gg = g.norm_squared();
         if zdot < 0.0 {
             out.min_height = true;
-            let v2 = if gg > 1e-12 { v - g * (zdot / gg) } else { v * 0.0 };
+            let v2 = if gg > 1e-12 {
+                v - g * (zdot / gg)
+            } else {
+                v * 0.0
+            };
             out.qdot = std::array::from_fn(|i| v2[i]);
         }
     }
     // Limits: a joint that would cross (into the margin) moving outward.
-    for i in 0..OMX_JOINTS {
-        let v = out.qdot[i];
-        let n = q[i] + v * dt;
+    for (i, (&v, &qi)) in out.qdot.iter().zip(q).enumerate() {
+        let n = qi + v * dt;
         let hi = limits.upper()[i] - limit_margin;
         let lo = limits.lower()[i] + limit_margin;
         if (v > 0.0 && n > hi) || (v < 0.0 && n < lo) {
@@ -145,7 +148,12 @@ mod tests {
         let q = [0.0, 0.0, -0.4, 1.6];
         let z = arm.camera_pose(&q).translation.vector.z;
         // Joint 2 positive pitches the arm down: find the descending sign.
-        let dz = arm.camera_pose(&[0.0, 0.01, -0.4, 1.6]).translation.vector.z - z;
+        let dz = arm
+            .camera_pose(&[0.0, 0.01, -0.4, 1.6])
+            .translation
+            .vector
+            .z
+            - z;
         assert!(dz < 0.0);
         let down = [0.0, 0.5, 0.0, 0.0];
         let f = filter(&arm, &limits, 0.01, z + 0.001, &q, &down, 0.005);

@@ -70,7 +70,11 @@ pub fn timer_loop(period: Duration, duration: Duration, stop: &AtomicBool) -> Ti
 }
 
 /// Run both for `duration`.
-pub fn run(cfg: &Config, duration: Duration, vision_load: Duration) -> Result<BenchResult, DaemonError> {
+pub fn run(
+    cfg: &Config,
+    duration: Duration,
+    vision_load: Duration,
+) -> Result<BenchResult, DaemonError> {
     let opts = RunOptions {
         sim: true,
         lockstep: false,
@@ -90,7 +94,9 @@ pub fn run(cfg: &Config, duration: Duration, vision_load: Duration) -> Result<Be
         })?;
     let control = daemon.run(StopAfter::Duration(duration), &stop);
     stop.store(true, Ordering::Relaxed);
-    let timer = timer.join().map_err(|_| DaemonError::Unsupported("timer thread panicked".into()))?;
+    let timer = timer
+        .join()
+        .map_err(|_| DaemonError::Unsupported("timer thread panicked".into()))?;
     Ok(BenchResult {
         control: control?,
         timer,

@@ -20,6 +20,7 @@ pub use stamp_camera::StampCamera;
 
 use crate::clock::{Clock, MonotonicClock, StepClock};
 use crate::config::{Config, ConvertError, DesiredFeatures, DetectorKind, ServoBackend};
+use crate::control::LoopBus;
 use crate::control::commands::{CommandQueue, CommandSender};
 use crate::control::features::FeatureTracker;
 use crate::control::sink::{CsvSink, FanOut, StateSink};
@@ -30,7 +31,6 @@ use crate::detect::KeypointDetector;
 use crate::detect::truth::{self, TruthDetector, TruthFaults, TruthTarget};
 use crate::ibvs::{Controller, Goal, IbvsError};
 use crate::mailbox::mailbox;
-use crate::control::LoopBus;
 use crate::servo::{BusError, DynamixelBus, JointBus};
 
 /// Why the daemon could not be built or run.
@@ -163,7 +163,12 @@ impl Daemon {
                 initial_angles: (0..4)
                     .map(|i| cfg.sim.q0[i] - cfg.robot.joint_offsets[i])
                     .collect(),
-                joint_limits: cfg.robot.joint_limits.iter().map(|l| (l[0], l[1])).collect(),
+                joint_limits: cfg
+                    .robot
+                    .joint_limits
+                    .iter()
+                    .map(|l| (l[0], l[1]))
+                    .collect(),
                 ..ChainConfig::default()
             };
             let time: Arc<dyn ibvs_sim::TimeSource> = clock.clone();
@@ -187,25 +192,27 @@ impl Daemon {
         let (writer, reader) = mailbox(None);
         let frame_period = (!opts.lockstep)
             .then(|| Duration::from_secs_f64(1.0 / f64::from(cfg.camera.frame_rate.max(1))));
-        let (detector, camera, truth_faults): (Box<dyn KeypointDetector>, _, _) =
-            match cfg.detector.kind {
-                DetectorKind::Truth => {
-                    let chain = chain.as_ref().ok_or_else(|| {
-                        DaemonError::Unsupported(
-                            "detector.kind = \"truth\" needs the simulator (--sim)".into(),
-                        )
-                    })?;
-                    let d = TruthDetector::new(chain.arm(), arm, k, target);
-                    let f = d.faults();
-                    let cam = StampCamera::new(clock.clone(), [k.width, k.height], frame_period);
-                    (Box::new(d), Box::new(cam), Some(f))
-                }
-                other => {
-                    return Err(DaemonError::Unsupported(format!(
-                        "detector.kind = {other:?} is not wired into `run` in this build (truth only)"
-                    )));
-                }
-            };
+        let (detector, camera, truth_faults): (Box<dyn KeypointDetector>, _, _) = match cfg
+            .detector
+            .kind
+        {
+            DetectorKind::Truth => {
+                let chain = chain.as_ref().ok_or_else(|| {
+                    DaemonError::Unsupported(
+                        "detector.kind = \"truth\" needs the simulator (--sim)".into(),
+                    )
+                })?;
+                let d = TruthDetector::new(chain.arm(), arm, k, target);
+                let f = d.faults();
+                let cam = StampCamera::new(clock.clone(), [k.width, k.height], frame_period);
+                (Box::new(d), Box::new(cam), Some(f))
+            }
+            other => {
+                return Err(DaemonError::Unsupported(format!(
+                    "detector.kind = {other:?} is not wired into `run` in this build (truth only)"
+                )));
+            }
+        };
         let mut pipeline = VisionPipeline::new(camera, detector, writer);
         pipeline.set_busy_work(opts.vision_load);
         let vision_flags = pipeline.flags();
@@ -226,11 +233,12 @@ impl Daemon {
             }
             DesiredFeatures::Corners(c) => {
                 let [sx, sy] = cfg.pixel_scale();
-                let s_star = std::array::from_fn(|i| c[i / 2][i % 2] * if i % 2 == 0 { sx } else { sy });
+                let s_star =
+                    std::array::from_fn(|i| c[i / 2][i % 2] * if i % 2 == 0 { sx } else { sy });
                 // Z* only matters for the desired/mean interaction matrix:
                 // take the target plane's depth seen from the start pose.
-                let z_star = truth::observe(&arm, &k, &target, &joints_now.q)
-                    .map_or([0.3; 4], |(_, z)| z);
+                let z_star =
+                    truth::observe(&arm, &k, &target, &joints_now.q).map_or([0.3; 4], |(_, z)| z);
                 Goal { s_star, z_star }
             }
         };
