@@ -292,12 +292,13 @@ impl ControlLoop {
         self.clock.sleep_until(deadline);
         let cpu0 = thread_cpu_time();
         let now = self.clock.now();
-        let mut late = now.saturating_sub(deadline);
+        // Lateness against the deadline this cycle was due at (reported
+        // as is, however late), then skip to the latest deadline already
+        // passed: no burst of catch-up cycles.
+        let late = now.saturating_sub(deadline);
         if late > period {
-            // Skip to the latest deadline already passed: no burst.
             let skip = (late.as_nanos() / period.as_nanos()) as u32;
             deadline += period * skip;
-            late = now.saturating_sub(deadline);
             self.stats.overruns += 1;
         }
         self.next_deadline = Some(deadline + period);

@@ -55,11 +55,10 @@ pub fn timer_loop(period: Duration, duration: Duration, stop: &AtomicBool) -> Ti
     while !stop.load(Ordering::Relaxed) && clock.now().saturating_sub(t0) < duration {
         clock.sleep_until(deadline);
         let now = clock.now();
-        let mut late = now.saturating_sub(deadline);
+        let late = now.saturating_sub(deadline);
         if late > period {
             let skip = (late.as_nanos() / period.as_nanos()) as u32;
             deadline += period * skip;
-            late = now.saturating_sub(deadline);
             st.overruns += 1;
         }
         st.lateness.push(late.as_secs_f64());
