@@ -11,6 +11,7 @@ pub mod clock;
 pub mod config;
 pub mod control;
 pub mod daemon;
+pub mod ctl;
 pub mod detect;
 pub mod experiment;
 pub mod ibvs;
