@@ -7,8 +7,8 @@ use std::time::Duration;
 
 use ibvs_sim::servos::{GoalItem, GoalSource, hw_error};
 use ibvsd::config::Config;
-use ibvsd::control::commands::Request;
 use ibvsd::control::sink::VecSink;
+use ibvsd::ctl::{self, Reply, Request};
 use ibvsd::daemon::{Daemon, RunOptions};
 use ibvsd::telemetry::{Mode, State, fault};
 
@@ -31,7 +31,20 @@ fn lockstep(cfg: &Config) -> (Daemon, VecSink) {
 fn paper_config() -> Config {
     let mut cfg = Config::embedded_sim().unwrap();
     cfg.ibvs.convergence_px = 0.2;
+    cfg.ctl.enabled = false;
     cfg
+}
+
+/// Send `req` over the daemon's real operator socket from another thread
+/// while this one steps the (lockstep) loop until the reply is back.
+fn ask(d: &mut Daemon, req: Request) -> Reply {
+    let socket = d.ctl_socket().expect("ctl socket open").to_path_buf();
+    let client =
+        std::thread::spawn(move || ctl::request(&socket, &req, Duration::from_secs(5)).unwrap());
+    while !client.is_finished() {
+        d.control.cycle();
+    }
+    client.join().unwrap()
 }
 
 fn run(d: &mut Daemon, cycles: usize) {
@@ -159,7 +172,10 @@ fn feature_loss_holds_at_the_timeout_and_resumes() {
 
 #[test]
 fn servo_hardware_error_is_a_fault_with_zero_velocity() {
-    let cfg = paper_config();
+    let mut cfg = paper_config();
+    cfg.ctl.enabled = true;
+    cfg.ctl.socket =
+        std::env::temp_dir().join(format!("ibvsd-t-fault-{}.sock", std::process::id()));
     let (mut d, sink) = lockstep(&cfg);
     run(&mut d, 100);
     let moving = d.servo_snapshots().iter().any(|s| s.goal_velocity != 0);
@@ -184,9 +200,7 @@ fn servo_hardware_error_is_a_fault_with_zero_velocity() {
         }
     }
     // Start cannot clear a latched hardware error: restart fails, still fault.
-    let reply = d.commands().send(Request::Start);
-    d.control.cycle();
-    let r = reply.try_recv().expect("answered within the cycle");
+    let r = ask(&mut d, Request::Start);
     assert!(!r.ok, "{r:?}");
     assert!(r.message.contains("12"), "names the servo: {}", r.message);
     d.control.cycle();
@@ -195,34 +209,33 @@ fn servo_hardware_error_is_a_fault_with_zero_velocity() {
 
 #[test]
 fn operator_commands_change_mode_and_goal() {
-    let cfg = Config::embedded_sim().unwrap();
+    let mut cfg = Config::embedded_sim().unwrap();
+    cfg.ctl.socket = std::env::temp_dir().join(format!("ibvsd-t-ops-{}.sock", std::process::id()));
     let (mut d, sink) = lockstep(&cfg);
     run(&mut d, 20);
-    let status = d.commands().send(Request::Status);
-    d.control.cycle();
-    let r = status.try_recv().unwrap();
+    let r = ask(&mut d, Request::Status);
     assert!(r.ok);
     assert_eq!(r.status.as_ref().unwrap().mode, "servoing");
 
     // A goal corner outside the 1280×720 config image is refused, goal unchanged.
     let before = *d.control.goal();
-    let bad = d.commands().send(Request::SetDesired {
-        corners: [
-            [100.0, 100.0],
-            [2000.0, 100.0],
-            [200.0, 200.0],
-            [100.0, 200.0],
-        ],
-    });
-    d.control.cycle();
-    let r = bad.try_recv().unwrap();
+    let r = ask(
+        &mut d,
+        Request::SetDesired {
+            corners: [
+                [100.0, 100.0],
+                [2000.0, 100.0],
+                [200.0, 200.0],
+                [100.0, 200.0],
+            ],
+        },
+    );
     assert!(!r.ok && r.message.contains("corner 2"), "{r:?}");
     assert_eq!(d.control.goal().s_star, before.s_star);
 
     // Hold: idle, zero velocity.
-    let hold = d.commands().send(Request::Hold);
-    run(&mut d, 2);
-    assert!(hold.try_recv().unwrap().ok);
+    assert!(ask(&mut d, Request::Hold).ok);
+    d.control.cycle();
     assert_eq!(d.control.mode(), Mode::Idle);
     assert_eq!(d.control.last_state().qdot_command, [0.0; 4]);
     for s in d.servo_snapshots() {
@@ -230,11 +243,8 @@ fn operator_commands_change_mode_and_goal() {
     }
     // Teach the current view, start: already at the goal, so it converges
     // after the dwell without moving.
-    let teach = d.commands().send(Request::Teach);
-    let start = d.commands().send(Request::Start);
-    d.control.cycle();
-    assert!(teach.try_recv().unwrap().ok);
-    assert!(start.try_recv().unwrap().ok);
+    assert!(ask(&mut d, Request::Teach).ok);
+    assert!(ask(&mut d, Request::Start).ok);
     run(&mut d, 110);
     assert_eq!(d.control.mode(), Mode::Converged);
     // SetDesired in config pixels (×1/4 to the 320×180 detector).
@@ -244,9 +254,7 @@ fn operator_commands_change_mode_and_goal() {
         [800.0, 500.0],
         [400.0, 500.0],
     ];
-    let set = d.commands().send(Request::SetDesired { corners: c });
-    d.control.cycle();
-    assert!(set.try_recv().unwrap().ok);
+    assert!(ask(&mut d, Request::SetDesired { corners: c }).ok);
     assert_eq!(d.control.goal().s_star[2], 200.0);
     assert_eq!(d.control.goal().s_star[5], 125.0);
     // Far from the new goal: back to servoing.

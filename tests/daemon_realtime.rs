@@ -22,12 +22,14 @@ fn tolerant_config() -> Config {
     let mut cfg = Config::embedded_sim().unwrap();
     cfg.servo.bus_watchdog_ms = 1000;
     cfg.safety.max_bus_errors = 50;
+    cfg.ctl.socket = std::env::temp_dir().join(format!("ibvsd-rt-{}.sock", std::process::id()));
     cfg
 }
 
 #[test]
 fn real_time_sim_converges() {
-    let cfg = tolerant_config();
+    let mut cfg = tolerant_config();
+    cfg.ctl.enabled = false;
     let sink = VecSink::new();
     let opts = RunOptions {
         sim: true,

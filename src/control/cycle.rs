@@ -18,7 +18,6 @@ use std::time::{Duration, Instant};
 
 use nalgebra::SVector;
 
-use super::commands::{CommandQueue, PendingCommand, Reply, Request, StatusReport};
 use super::features::{FeatureTracker, Features};
 use super::rt::thread_cpu_time;
 use super::safety::{self, Dither};
@@ -28,6 +27,7 @@ use super::supervisor::{Supervisor, mode_name};
 use super::vision::{VisionFlags, VisionPipeline};
 use crate::clock::Clock;
 use crate::config::Config;
+use crate::ctl::{CommandQueue, PendingCommand, Reply, Request, StatusReport};
 use crate::ibvs::{Controller, Goal, IbvsError};
 use crate::servo::{BusError, JointBus, JointState, N_JOINTS};
 use crate::telemetry::{Mode, State, fault};
@@ -148,8 +148,8 @@ pub struct LoopParts {
     pub goal: Goal,
     /// Where States go.
     pub sink: Box<dyn StateSink>,
-    /// Operator commands.
-    pub commands: CommandQueue,
+    /// Operator commands (None: no socket).
+    pub commands: Option<CommandQueue>,
     /// Settings.
     pub settings: LoopSettings,
 }
@@ -165,7 +165,7 @@ pub struct ControlLoop {
     goal: Goal,
     supervisor: Supervisor,
     sink: Box<dyn StateSink>,
-    commands: CommandQueue,
+    commands: Option<CommandQueue>,
     settings: LoopSettings,
     dither: Dither,
     stats: LoopStats,
@@ -355,7 +355,7 @@ impl ControlLoop {
         };
 
         // Operator commands (after the features: `teach` needs them).
-        while let Some(cmd) = self.commands.try_next() {
+        while let Some(cmd) = self.commands.as_mut().and_then(CommandQueue::try_next) {
             self.handle(cmd, error_norm);
         }
 
@@ -531,38 +531,28 @@ impl ControlLoop {
     }
 
     fn handle(&mut self, cmd: PendingCommand, error_norm: f64) {
-        let PendingCommand { request, reply } = cmd;
-        let ok = |message: String| Reply {
-            ok: true,
-            message,
-            status: None,
-        };
-        let refuse = |message: String| Reply {
-            ok: false,
-            message,
-            status: None,
-        };
+        let PendingCommand { request, reply, .. } = cmd;
         let r = match request {
             Request::Start if self.supervisor.mode() == Mode::Fault => match self.bus.recover() {
                 Ok(()) => {
                     self.bus_errors = 0;
                     self.supervisor.start();
-                    ok("fault cleared (servos restarted); servoing".into())
+                    Reply::ok("fault cleared (servos restarted); servoing")
                 }
-                Err(e) => refuse(format!("still in fault: servo restart failed: {e}")),
+                Err(e) => Reply::refused(format!("still in fault: servo restart failed: {e}")),
             },
             Request::Start => {
                 self.supervisor.start();
-                ok("servoing".into())
+                Reply::ok("servoing")
             }
             Request::Stop => {
                 self.supervisor.idle();
                 self.stop_requested = true;
-                ok("stopped".into())
+                Reply::ok("stopped")
             }
             Request::Hold => {
                 self.supervisor.idle();
-                ok("holding pose (idle)".into())
+                Reply::ok("holding pose (idle)")
             }
             Request::Teach => {
                 if self.features.valid {
@@ -570,9 +560,9 @@ impl ControlLoop {
                     if let Some(z) = self.depths {
                         self.goal.z_star = z;
                     }
-                    ok("goal = current corners".into())
+                    Reply::ok("goal = current corners")
                 } else {
-                    refuse("no valid features to teach".into())
+                    Reply::refused("no valid features to teach")
                 }
             }
             Request::SetDesired { corners } => {
@@ -593,7 +583,7 @@ impl ControlLoop {
                     s[2 * i + 1] = v;
                 }
                 match bad {
-                    Some(i) => refuse(format!(
+                    Some(i) => Reply::refused(format!(
                         "corner {} ({}, {}) is outside the {}x{} image (config pixels)",
                         i + 1,
                         corners[i][0],
@@ -603,7 +593,7 @@ impl ControlLoop {
                     )),
                     None => {
                         self.goal.s_star = s;
-                        ok("new goal set".into())
+                        Reply::ok("new goal set")
                     }
                 }
             }

@@ -10,10 +10,9 @@
 //! - [`vision`]: camera → detector → correspondence → mailbox.
 //! - [`rt`]: SCHED_FIFO / affinity / mlockall for the control thread.
 //! - [`stats`]: percentiles for the exit report.
-//! - [`sink`], [`commands`]: seams to telemetry and the operator socket
-//!   (local stand-ins until the `arm` and `ctl` branches land).
+//! - [`sink`]: seam to telemetry (local stand-in until the `arm` branch
+//!   lands). Operator commands come from [`crate::ctl::CommandQueue`].
 
-pub mod commands;
 pub mod cycle;
 pub mod features;
 pub mod rt;

@@ -21,12 +21,12 @@ pub use stamp_camera::StampCamera;
 use crate::clock::{Clock, MonotonicClock, StepClock};
 use crate::config::{Config, ConvertError, DesiredFeatures, DetectorKind, ServoBackend};
 use crate::control::LoopBus;
-use crate::control::commands::{CommandQueue, CommandSender};
 use crate::control::features::FeatureTracker;
 use crate::control::sink::{CsvSink, FanOut, StateSink};
 use crate::control::stats::LoopStats;
 use crate::control::vision::{self, VisionPipeline, VisionThread};
 use crate::control::{ControlLoop, LoopParts, LoopSettings, StopAfter, rt};
+use crate::ctl::CtlServer;
 use crate::detect::KeypointDetector;
 use crate::detect::truth::{self, TruthDetector, TruthFaults, TruthTarget};
 use crate::ibvs::{Controller, Goal, IbvsError};
@@ -59,6 +59,9 @@ pub enum DaemonError {
     /// The config asks for something this build or mode cannot do.
     #[error("{0}")]
     Unsupported(String),
+    /// The operator socket could not be opened.
+    #[error("operator socket: {0}")]
+    Ctl(#[from] crate::ctl::CtlError),
     /// The goal cannot be computed.
     #[error("goal: {0}")]
     Goal(String),
@@ -99,7 +102,7 @@ pub struct Daemon {
     chain: Option<MockChain>,
     joint_ids: [u8; 4],
     truth_faults: Option<TruthFaults>,
-    commands: CommandSender,
+    ctl_server: Option<CtlServer>,
     loop_cfg: crate::config::LoopConfig,
 }
 
@@ -265,7 +268,21 @@ impl Daemon {
             })?;
             sinks.push(Box::new(csv));
         }
-        let (commands, queue): (CommandSender, CommandQueue) = CommandQueue::channel();
+        // Operator socket. In sim a busy socket (another sim running) only
+        // costs the operator commands; on a robot it is fatal: nobody could
+        // start the loop.
+        let (ctl_server, queue) = if cfg.ctl.enabled {
+            match CtlServer::spawn(&cfg.ctl) {
+                Ok((server, queue)) => (Some(server), Some(queue)),
+                Err(e) if sim => {
+                    tracing::warn!("operator socket disabled: {e}");
+                    (None, None)
+                }
+                Err(e) => return Err(DaemonError::Ctl(e)),
+            }
+        } else {
+            (None, None)
+        };
         let (loop_vision, thread_vision) = if opts.lockstep {
             (Some(pipeline), None)
         } else {
@@ -290,7 +307,7 @@ impl Daemon {
             chain,
             joint_ids: cfg.servo.ids,
             truth_faults,
-            commands,
+            ctl_server,
             loop_cfg: cfg.control_loop.clone(),
         })
     }
@@ -305,10 +322,9 @@ impl Daemon {
         self.truth_faults.as_ref()
     }
 
-    /// Sender for operator commands (in-process; the socket server feeds
-    /// the same queue).
-    pub fn commands(&self) -> &CommandSender {
-        &self.commands
+    /// The operator socket, when it is open.
+    pub fn ctl_socket(&self) -> Option<&std::path::Path> {
+        self.ctl_server.as_ref().map(CtlServer::socket_path)
     }
 
     /// The shared clock.
