@@ -7,15 +7,15 @@ use std::time::Duration;
 
 use ibvs_sim::servos::{GoalItem, GoalSource, hw_error};
 use ibvsd::config::Config;
-use ibvsd::control::sink::VecSink;
+use ibvsd::control::sink::SharedVecSink;
 use ibvsd::ctl::{self, Reply, Request};
 use ibvsd::daemon::{Daemon, RunOptions};
 use ibvsd::telemetry::{Mode, State, fault};
 
 const DT_NS: u64 = 5_000_000;
 
-fn lockstep(cfg: &Config) -> (Daemon, VecSink) {
-    let sink = VecSink::new();
+fn lockstep(cfg: &Config) -> (Daemon, SharedVecSink) {
+    let sink = SharedVecSink::new();
     let opts = RunOptions {
         sim: true,
         lockstep: true,

@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 
 use ibvsd::config::Config;
 use ibvsd::control::StopAfter;
-use ibvsd::control::sink::VecSink;
+use ibvsd::control::sink::SharedVecSink;
 use ibvsd::daemon::{Daemon, RunOptions};
 use ibvsd::telemetry::Mode;
 
@@ -30,7 +30,7 @@ fn tolerant_config() -> Config {
 fn real_time_sim_converges() {
     let mut cfg = tolerant_config();
     cfg.ctl.enabled = false;
-    let sink = VecSink::new();
+    let sink = SharedVecSink::new();
     let opts = RunOptions {
         sim: true,
         ..RunOptions::default()
@@ -106,11 +106,17 @@ fn sigint_mid_servo_stops_the_arm_and_exits_zero() {
         .unwrap();
     assert_eq!(status.code(), Some(0), "stdout:\n{out}\nstderr:\n{err}");
     // The loop was servoing (moving) right up to the signal.
-    let text = std::fs::read_to_string(&csv).unwrap();
-    let last: Vec<&str> = text.lines().last().unwrap().split(',').collect();
-    assert_eq!(last[2], "1", "mode servoing at the signal: {last:?}");
-    let error: f64 = last[40].parse().unwrap();
-    assert!(error > 2.0, "still far from the goal: {error} px");
+    let states = ibvsd::telemetry::csv::read_file(&csv).unwrap();
+    let last = states.last().unwrap();
+    assert_eq!(Mode::from_u8(last.mode), Mode::Servoing, "{last:?}");
+    assert!(
+        last.error_norm > 2.0,
+        "still far from the goal: {} px",
+        last.error_norm
+    );
+    for w in states.windows(2) {
+        assert_eq!(w[1].sequence, w[0].sequence + 1, "no gaps in the record");
+    }
     // After the stop the mock reads back zero goal velocity on every joint.
     let line = out
         .lines()
@@ -120,5 +126,46 @@ fn sigint_mid_servo_stops_the_arm_and_exits_zero() {
         assert!(line.contains(&format!("{id}=0")), "{line}");
     }
     assert!(out.contains("control loop:"), "exit report printed:\n{out}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn lockstep_run_through_the_binary_records_the_papers_experiment() {
+    let dir = std::env::temp_dir().join(format!("ibvsd-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let csv = dir.join("paper.csv");
+    let cfg_path = dir.join("sim.toml");
+    // The embedded config, but converged only below 0.05 px at 320×180
+    // (0.2 at the config's 1280×720), so the run goes the full 1500 steps.
+    let mut cfg = Config::embedded_sim().unwrap();
+    cfg.ibvs.convergence_px = 0.2;
+    cfg.ctl.enabled = false;
+    std::fs::write(&cfg_path, cfg.to_toml_string().unwrap()).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_ibvsd"))
+        .args([
+            "run",
+            "--sim",
+            "--lockstep",
+            "--iterations",
+            "1500",
+            "--config",
+        ])
+        .arg(&cfg_path)
+        .arg("--record")
+        .arg(&csv)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let states = ibvsd::telemetry::csv::read_file(&csv).unwrap();
+    assert_eq!(states.len(), 1500);
+    let e = states.last().unwrap().error_norm;
+    assert!(e < 0.1, "final ‖e‖ = {e} px");
+    assert!(states[0].error_norm > 80.0);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("1500 cycles, 0 overruns"), "{stdout}");
     let _ = std::fs::remove_dir_all(&dir);
 }

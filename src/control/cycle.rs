@@ -21,7 +21,6 @@ use nalgebra::SVector;
 use super::features::{FeatureTracker, Features};
 use super::rt::thread_cpu_time;
 use super::safety::{self, Dither};
-use super::sink::StateSink;
 use super::stats::{LoopStats, secs};
 use super::supervisor::{Supervisor, mode_name};
 use super::vision::{VisionFlags, VisionPipeline};
@@ -30,7 +29,7 @@ use crate::config::Config;
 use crate::ctl::{CommandQueue, PendingCommand, Reply, Request, StatusReport};
 use crate::ibvs::{Controller, Goal, IbvsError};
 use crate::servo::{BusError, JointBus, JointState, N_JOINTS};
-use crate::telemetry::{Mode, State, fault};
+use crate::telemetry::{Mode, State, StateSink, fault};
 
 /// The servo chain as the loop needs it: [`JointBus`] plus recovery.
 pub trait LoopBus: JointBus {

@@ -10,8 +10,9 @@
 //! - [`vision`]: camera → detector → correspondence → mailbox.
 //! - [`rt`]: SCHED_FIFO / affinity / mlockall for the control thread.
 //! - [`stats`]: percentiles for the exit report.
-//! - [`sink`]: seam to telemetry (local stand-in until the `arm` branch
-//!   lands). Operator commands come from [`crate::ctl::CommandQueue`].
+//! - [`sink`]: a shared in-memory [`crate::telemetry::StateSink`] for tests.
+//!   States go to [`crate::telemetry`] sinks; operator commands come from
+//!   [`crate::ctl::CommandQueue`].
 
 pub mod cycle;
 pub mod features;

@@ -22,7 +22,6 @@ use crate::clock::{Clock, MonotonicClock, StepClock};
 use crate::config::{Config, ConvertError, DesiredFeatures, DetectorKind, ServoBackend};
 use crate::control::LoopBus;
 use crate::control::features::FeatureTracker;
-use crate::control::sink::{CsvSink, FanOut, StateSink};
 use crate::control::stats::LoopStats;
 use crate::control::vision::{self, VisionPipeline, VisionThread};
 use crate::control::{ControlLoop, LoopParts, LoopSettings, StopAfter, rt};
@@ -32,6 +31,8 @@ use crate::detect::truth::{self, TruthDetector, TruthFaults, TruthTarget};
 use crate::ibvs::{Controller, Goal, IbvsError};
 use crate::mailbox::mailbox;
 use crate::servo::{BusError, DynamixelBus, JointBus};
+use crate::telemetry::csv::CsvWriter;
+use crate::telemetry::{Publisher, StateSink};
 
 /// Why the daemon could not be built or run.
 #[derive(Debug, thiserror::Error)]
@@ -257,16 +258,28 @@ impl Daemon {
             settings.propagate,
             settings.max_jump_px,
         );
-        let mut sinks = FanOut::default();
+        let mut sinks: Vec<Box<dyn StateSink>> = Vec::new();
         if let Some(s) = extra_sink {
             sinks.push(s);
         }
+        if cfg.telemetry.enabled {
+            let t = &cfg.telemetry;
+            // Telemetry is for monitors, not safety: run without it rather
+            // than not at all.
+            match Publisher::open(&t.service, t.subscriber_buffer, t.max_subscribers) {
+                Ok(p) => sinks.push(Box::new(p)),
+                Err(e) => tracing::warn!("telemetry disabled: {e}"),
+            }
+        }
         if let Some(path) = &opts.record {
-            let csv = CsvSink::create(path).map_err(|source| DaemonError::Io {
+            let io_err = |source| DaemonError::Io {
                 what: format!("creating {}", path.display()),
                 source,
-            })?;
-            sinks.push(Box::new(csv));
+            };
+            let file = std::fs::File::create(path).map_err(io_err)?;
+            // Buffered: one write(2) per ~64 KiB (a few hundred cycles).
+            let out = std::io::BufWriter::with_capacity(64 * 1024, file);
+            sinks.push(Box::new(CsvWriter::new(out).map_err(io_err)?));
         }
         // Operator socket. In sim a busy socket (another sim running) only
         // costs the operator commands; on a robot it is fatal: nobody could
