@@ -285,6 +285,10 @@ struct RunArgs {
     /// Start servoing at once instead of waiting for `ctl start`.
     #[arg(long)]
     autostart: bool,
+    /// With the truth detector, render the sim camera's frames anyway
+    /// (realistic vision load; the truth detector ignores the pixels).
+    #[arg(long, requires = "sim")]
+    render: bool,
 }
 
 impl RunArgs {
@@ -316,6 +320,7 @@ impl RunArgs {
             lockstep: self.lockstep,
             autostart: self.autostart,
             record: self.record.clone(),
+            render: self.render,
             ..Default::default()
         };
         let daemon = ibvsd::daemon::Daemon::build(&config, &opts, None)
@@ -353,8 +358,9 @@ struct BenchLoopArgs {
     /// Seconds to run.
     #[arg(long, default_value_t = 20.0)]
     duration: f64,
-    /// Busy CPU per vision frame, ms (stands in for inference load).
-    #[arg(long, default_value_t = 20.0)]
+    /// Extra busy CPU per vision frame after rendering, ms (stands in for
+    /// inference; rendering alone is ~30 ms of CPU per frame).
+    #[arg(long, default_value_t = 0.0)]
     vision_load_ms: f64,
 }
 

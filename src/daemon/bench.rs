@@ -1,8 +1,9 @@
 //! `ibvsd bench-loop`: how much of the control loop's timing error is the
 //! loop's own, and how much the machine's.
 //!
-//! Runs the real-time sim (mock chain on a pty, truth detector on a vision
-//! thread made busy with `vision_load` of CPU per frame) and, in the same
+//! Runs the real-time sim (mock chain on a pty; a vision thread that renders
+//! every frame with the sim camera, runs the truth detector, then burns
+//! `vision_load` of extra CPU per frame, standing in for inference) and, in the same
 //! process at the same time, a bare `clock_nanosleep(TIMER_ABSTIME)` loop at
 //! the same period on another thread doing nothing else. Both use the same
 //! skip-don't-burst rule, so their lateness distributions compare directly:
@@ -78,6 +79,7 @@ pub fn run(
         sim: true,
         lockstep: false,
         vision_load,
+        render: true,
         ..RunOptions::default()
     };
     let period = cfg.control_loop.period();

@@ -15,9 +15,12 @@ use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
 use ibvs_sim::servos::{ChainConfig, MockChain, ServoSnapshot};
+use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 
 pub use stamp_camera::StampCamera;
 
+use crate::camera::Camera;
+use crate::camera::sim::{SimCamera, SimCameraConfig};
 use crate::clock::{Clock, MonotonicClock, StepClock};
 use crate::config::{Config, ConvertError, DesiredFeatures, DetectorKind, ServoBackend};
 use crate::control::LoopBus;
@@ -81,6 +84,9 @@ pub struct RunOptions {
     pub record: Option<PathBuf>,
     /// Extra busy CPU per vision frame (benchmark load).
     pub vision_load: Duration,
+    /// With the truth detector, still render every frame with the sim
+    /// camera (realistic vision-thread load; the truth ignores the pixels).
+    pub render: bool,
 }
 
 /// What a finished run measured.
@@ -123,6 +129,48 @@ pub fn sim_target(cfg: &Config) -> TruthTarget {
         size: cfg.sim.tea_bag_size,
         yaw: cfg.sim.tea_bag_yaw,
     }
+}
+
+/// The sim camera: renders the config's scene from the mock arm's true
+/// pose (forward kinematics of the true joint angles + camera mount).
+pub fn sim_camera(
+    cfg: &Config,
+    chain: &MockChain,
+    arm: crate::kinematics::Arm<4>,
+    clock: Arc<dyn Clock>,
+) -> Result<SimCamera, DaemonError> {
+    use ibvs_sim::render::{Intrinsics as RenderK, SceneParams, Target};
+    let k = cfg.detector_intrinsics()?;
+    let mut scene = SceneParams::default_scene();
+    scene.seed = cfg.sim.seed;
+    if let Target::TeaBag(b) = &mut scene.target {
+        b.center = [cfg.sim.tea_bag_centre[0], cfg.sim.tea_bag_centre[1]];
+        b.yaw = cfg.sim.tea_bag_yaw;
+        b.length = cfg.sim.tea_bag_size[0];
+        b.width = cfg.sim.tea_bag_size[1];
+    }
+    let config = SimCameraConfig {
+        intrinsics: RenderK {
+            fx: k.fx,
+            fy: k.fy,
+            u0: k.u0,
+            v0: k.v0,
+            width: k.width,
+            height: k.height,
+        },
+        fps: f64::from(cfg.camera.frame_rate.max(1)),
+        scene,
+        ..SimCameraConfig::default()
+    };
+    let state = chain.arm();
+    let pose = Box::new(move || {
+        let a = state.joint_angles();
+        let q: [f64; 4] = a.get(..4)?.try_into().ok()?;
+        let p = arm.camera_pose(&q);
+        let rot = UnitQuaternion::from_rotation_matrix(&p.rotation);
+        Some(Isometry3::from_parts(Translation3::from(p.translation.vector), rot))
+    });
+    SimCamera::new(config, pose, clock).map_err(|e| DaemonError::Unsupported(e.to_string()))
 }
 
 /// Transaction deadline used against the mock: the mock is a thread on a
@@ -208,8 +256,16 @@ impl Daemon {
                 })?;
                 let d = TruthDetector::new(chain.arm(), arm, k, target);
                 let f = d.faults();
-                let cam = StampCamera::new(clock.clone(), [k.width, k.height], frame_period);
-                (Box::new(d), Box::new(cam), Some(f))
+                let cam: Box<dyn Camera> = if opts.render {
+                    Box::new(sim_camera(cfg, chain, arm, clock.clone())?)
+                } else {
+                    Box::new(StampCamera::new(
+                        clock.clone(),
+                        [k.width, k.height],
+                        frame_period,
+                    ))
+                };
+                (Box::new(d), cam, Some(f))
             }
             other => {
                 return Err(DaemonError::Unsupported(format!(
