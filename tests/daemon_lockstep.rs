@@ -265,3 +265,35 @@ fn operator_commands_change_mode_and_goal() {
         assert_eq!(w[1].sequence, w[0].sequence + 1);
     }
 }
+
+#[test]
+fn slower_vision_is_propagated_between_rendered_frames() {
+    // Real rendered frames every 5th cycle (40 Hz); between them the loop
+    // propagates the corners with ṡ = L·V over their age.
+    let mut cfg = paper_config();
+    cfg.sim.render_every = 5;
+    let sink = SharedVecSink::new();
+    let opts = RunOptions {
+        sim: true,
+        lockstep: true,
+        render: true,
+        ..RunOptions::default()
+    };
+    let mut d = Daemon::build(&cfg, &opts, Some(Box::new(sink.clone()))).unwrap();
+    run(&mut d, 100);
+    let states = sink.states();
+    for (i, s) in states.iter().enumerate() {
+        let age_ms = (i % 5) as f64 * 5.0;
+        assert!(
+            (s.feature_age * 1e3 - age_ms).abs() < 1e-6,
+            "cycle {i}: {}",
+            s.feature_age
+        );
+        assert_eq!(mode(s), Mode::Servoing);
+    }
+    let (e0, e1) = (states[0].error_norm, states[99].error_norm);
+    // 0.5 s at λ = 1: e^(−0.5) ≈ 0.61.
+    assert!(e1 < 0.7 * e0 && e1 > 0.5 * e0, "{e0} → {e1}");
+    // Propagation moves the corners between frames (not a staircase).
+    assert_ne!(states[11].corners, states[10].corners);
+}

@@ -168,7 +168,10 @@ pub fn sim_camera(
         let q: [f64; 4] = a.get(..4)?.try_into().ok()?;
         let p = arm.camera_pose(&q);
         let rot = UnitQuaternion::from_rotation_matrix(&p.rotation);
-        Some(Isometry3::from_parts(Translation3::from(p.translation.vector), rot))
+        Some(Isometry3::from_parts(
+            Translation3::from(p.translation.vector),
+            rot,
+        ))
     });
     SimCamera::new(config, pose, clock).map_err(|e| DaemonError::Unsupported(e.to_string()))
 }
