@@ -53,3 +53,4 @@ pub trait KeypointDetector: Send {
     fn name(&self) -> &str;
 }
 pub mod truth;
+pub mod onnx;
