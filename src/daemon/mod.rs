@@ -35,7 +35,7 @@ use crate::ibvs::{Controller, Goal, IbvsError};
 use crate::mailbox::mailbox;
 use crate::servo::{BusError, DynamixelBus, JointBus};
 use crate::telemetry::csv::CsvWriter;
-use crate::telemetry::{Publisher, StateSink};
+use crate::telemetry::{BackgroundPublisher, Publisher, StateSink};
 
 /// Why the daemon could not be built or run.
 #[derive(Debug, thiserror::Error)]
@@ -175,6 +175,9 @@ pub fn sim_camera(
     });
     SimCamera::new(config, pose, clock).map_err(|e| DaemonError::Unsupported(e.to_string()))
 }
+
+/// States queued for the telemetry thread (over a second at 200 Hz).
+const TELEMETRY_QUEUE: usize = 256;
 
 /// Transaction deadline used against the mock: the mock is a thread on a
 /// possibly loaded machine, not a servo, so a late reply should cost an
@@ -325,7 +328,11 @@ impl Daemon {
             let t = &cfg.telemetry;
             // Telemetry is for monitors, not safety: run without it rather
             // than not at all.
-            match Publisher::open(&t.service, t.subscriber_buffer, t.max_subscribers) {
+            // On its own thread: iceoryx2 allocates per loan, the control
+            // thread only copies the State into a bounded queue.
+            match Publisher::open(&t.service, t.subscriber_buffer, t.max_subscribers)
+                .and_then(|p| BackgroundPublisher::spawn(p, TELEMETRY_QUEUE))
+            {
                 Ok(p) => sinks.push(Box::new(p)),
                 Err(e) => tracing::warn!("telemetry disabled: {e}"),
             }
