@@ -297,3 +297,29 @@ fn slower_vision_is_propagated_between_rendered_frames() {
     // Propagation moves the corners between frames (not a staircase).
     assert_ne!(states[11].corners, states[10].corners);
 }
+
+#[test]
+fn camera_never_goes_below_the_minimum_height() {
+    let mut cfg = paper_config();
+    let arm = cfg.arm().unwrap();
+    let z = |q: &[f64; 4]| arm.camera_pose(q).translation.vector.z;
+    let q_star = [0.0, 0.0, -0.4, 1.6];
+    let (z0, z_star) = (z(&cfg.sim.q0), z(&q_star));
+    assert!(
+        z_star < z0,
+        "the paper's servo lowers the camera: {z0} → {z_star}"
+    );
+    let floor = 0.5 * (z0 + z_star);
+    cfg.safety.min_camera_height_m = floor;
+    let (mut d, sink) = lockstep(&cfg);
+    run(&mut d, 600);
+    let states = sink.states();
+    let lowest = states.iter().map(|s| z(&s.q)).fold(f64::INFINITY, f64::min);
+    // Measured q is quantised to encoder ticks (1.5 mrad): allow 1 mm.
+    assert!(
+        lowest > floor - 1e-3,
+        "camera at {lowest} m, floor {floor} m"
+    );
+    assert!(states.iter().any(|s| s.faults & fault::MIN_HEIGHT != 0));
+    assert!(states.iter().all(|s| mode(s) != Mode::Fault));
+}
