@@ -30,6 +30,7 @@ use crate::control::vision::{self, VisionPipeline, VisionThread};
 use crate::control::{ControlLoop, LoopParts, LoopSettings, StopAfter, rt};
 use crate::ctl::CtlServer;
 use crate::detect::KeypointDetector;
+use crate::detect::onnx::{OnnxConfig, OnnxDetector};
 use crate::detect::truth::{self, TruthDetector, TruthFaults, TruthTarget};
 use crate::ibvs::{Controller, Goal, IbvsError};
 use crate::mailbox::mailbox;
@@ -176,6 +177,35 @@ pub fn sim_camera(
     SimCamera::new(config, pose, clock).map_err(|e| DaemonError::Unsupported(e.to_string()))
 }
 
+/// The camera for a detector that needs pixels: the sim camera in sim, a
+/// replay folder for `camera.source = "replay"`.
+fn image_camera(
+    cfg: &Config,
+    chain: Option<&MockChain>,
+    arm: crate::kinematics::Arm<4>,
+    clock: &Arc<dyn Clock>,
+) -> Result<Box<dyn Camera>, DaemonError> {
+    use crate::config::CameraSource;
+    match (cfg.camera.source, chain) {
+        (CameraSource::Sim, Some(chain)) => {
+            Ok(Box::new(sim_camera(cfg, chain, arm, clock.clone())?))
+        }
+        (CameraSource::Replay, _) => {
+            let dir = cfg.camera.replay_path.as_ref().ok_or_else(|| {
+                DaemonError::Unsupported(
+                    "camera.source = \"replay\" needs camera.replay_path".into(),
+                )
+            })?;
+            let cam = crate::camera::replay::ReplayCamera::open(dir, true)
+                .map_err(|e| DaemonError::Unsupported(e.to_string()))?;
+            Ok(Box::new(cam))
+        }
+        (source, _) => Err(DaemonError::Unsupported(format!(
+            "camera.source = {source:?} is not available here (sim needs --sim; no V4L2 source in this build)"
+        ))),
+    }
+}
+
 /// States queued for the telemetry thread (over a second at 200 Hz).
 const TELEMETRY_QUEUE: usize = 256;
 
@@ -273,9 +303,21 @@ impl Daemon {
                 };
                 (Box::new(d), cam, Some(f))
             }
+            DetectorKind::Onnx => {
+                let onnx = OnnxConfig::from_detector_config(&cfg.detector)
+                    .and_then(|c| OnnxDetector::load(&c))
+                    .map_err(|e| DaemonError::Unsupported(e.to_string()))?;
+                (
+                    Box::new(onnx),
+                    image_camera(cfg, chain.as_ref(), arm, &clock)?,
+                    None,
+                )
+            }
             other => {
+                // Glue point for the classical detectors (quad, apriltag):
+                // same shape as the onnx arm, with `image_camera`.
                 return Err(DaemonError::Unsupported(format!(
-                    "detector.kind = {other:?} is not wired into `run` in this build (truth only)"
+                    "detector.kind = {other:?} is not wired into `run` in this build (truth, onnx)"
                 )));
             }
         };

@@ -52,5 +52,5 @@ pub trait KeypointDetector: Send {
     /// Detector kind for logs and telemetry.
     fn name(&self) -> &str;
 }
-pub mod truth;
 pub mod onnx;
+pub mod truth;
