@@ -453,6 +453,7 @@ impl ControlLoop {
 
         let st = &mut self.stats;
         st.cycles += 1;
+        st.mode_cycles[usize::from(state.mode).min(4)] += 1;
         if self.sequence > 0 {
             st.period.push(secs(dt));
         }

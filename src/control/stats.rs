@@ -104,6 +104,8 @@ pub struct LoopStats {
     pub cycles: u64,
     /// Cycles that started more than one period late (deadlines skipped).
     pub overruns: u64,
+    /// Cycles spent in each mode (index: `Mode as u8`).
+    pub mode_cycles: [u64; 5],
 }
 
 impl LoopStats {
@@ -119,15 +121,17 @@ impl LoopStats {
             cpu: s(),
             cycles: 0,
             overruns: 0,
+            mode_cycles: [0; 5],
         }
     }
 
     /// The human-readable exit report.
     pub fn report(&self) -> String {
         format!(
-            "control loop: {} cycles, {} overruns\n  period      {}\n  lateness    {}\n  bus         {}\n  detector    {}\n  feature age {}\n  cycle CPU   {}",
+            "control loop: {} cycles, {} overruns (idle/servoing/converged/holding/fault: {:?})\n  period      {}\n  lateness    {}\n  bus         {}\n  detector    {}\n  feature age {}\n  cycle CPU   {}",
             self.cycles,
             self.overruns,
+            self.mode_cycles,
             self.period.summary(),
             self.lateness.summary(),
             self.bus.summary(),

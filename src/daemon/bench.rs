@@ -148,9 +148,10 @@ impl BenchResult {
             cpu.max * 1e3
         );
         out += &format!(
-            "bus time per cycle: {}\nvision frames: {}\n",
+            "bus time per cycle: {}\nvision frames: {}\ncycles idle/servoing/converged/holding/fault: {:?}\n",
             self.control.stats.bus.summary(),
-            self.control.frames
+            self.control.frames,
+            self.control.stats.mode_cycles
         );
         out
     }
