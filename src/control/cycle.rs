@@ -545,6 +545,10 @@ impl ControlLoop {
                 self.supervisor.start();
                 Reply::ok("servoing")
             }
+            Request::Stop | Request::Hold if self.supervisor.mode() == Mode::Fault => {
+                self.stop_requested = matches!(request, Request::Stop);
+                Reply::ok("zero velocity; still in fault (`start` clears it)")
+            }
             Request::Stop => {
                 self.supervisor.idle();
                 self.stop_requested = true;
