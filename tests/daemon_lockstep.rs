@@ -5,6 +5,7 @@
 
 use std::time::Duration;
 
+use ibvs_sim::TimeSource;
 use ibvs_sim::servos::{GoalItem, GoalSource, hw_error};
 use ibvsd::config::Config;
 use ibvsd::control::sink::SharedVecSink;
@@ -322,4 +323,25 @@ fn camera_never_goes_below_the_minimum_height() {
     );
     assert!(states.iter().any(|s| s.faults & fault::MIN_HEIGHT != 0));
     assert!(states.iter().all(|s| mode(s) != Mode::Fault));
+}
+
+#[test]
+fn a_killed_daemon_is_stopped_by_the_bus_watchdog() {
+    let cfg = paper_config();
+    assert_eq!(cfg.servo.bus_watchdog_ms, 100);
+    let (mut d, _sink) = lockstep(&cfg);
+    run(&mut d, 50);
+    let arm = d.chain().unwrap().arm();
+    let clock = d.clock().clone();
+    let t_kill = clock.now();
+    // "kill -9": no stop, no Drop (whose best-effort zero would hide this).
+    std::mem::forget(d);
+    let at = |dt_ms: u64| {
+        clock.sleep_until(t_kill + Duration::from_millis(dt_ms));
+        arm.joint_angles()
+    };
+    let (a0, a50) = (at(0), at(50));
+    assert_ne!(a0, a50, "still moving 50 ms after the last packet");
+    let (a200, a1200) = (at(200), at(1200));
+    assert_eq!(a200, a1200, "stopped by the watchdog (100 ms)");
 }
