@@ -9,7 +9,9 @@
 pub mod camera;
 pub mod clock;
 pub mod config;
+pub mod control;
 pub mod ctl;
+pub mod daemon;
 pub mod detect;
 pub mod experiment;
 pub mod ibvs;

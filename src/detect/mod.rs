@@ -56,3 +56,4 @@ pub mod onnx;
 
 pub mod apriltag;
 pub mod quad;
+pub mod truth;

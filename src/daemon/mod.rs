@@ -1,0 +1,489 @@
+//! Wiring: from a [`Config`] to running parts (servo bus, vision, control
+//! loop, sinks), simulation mode, and the run itself.
+//!
+//! `--sim` starts the mock servo chain in-process on a pseudo-terminal,
+//! reading the daemon's own clock (stepped in `--lockstep`), and opens it
+//! with the real [`DynamixelBus`]: the driver's bytes go over a real pty to
+//! the mock. The truth detector reads the mock arm's true joint state.
+
+pub mod bench;
+mod stamp_camera;
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+use std::time::Duration;
+
+use ibvs_sim::servos::{ChainConfig, MockChain, ServoSnapshot};
+use nalgebra::{Isometry3, Translation3, UnitQuaternion};
+
+pub use stamp_camera::StampCamera;
+
+use crate::camera::Camera;
+use crate::camera::sim::{SimCamera, SimCameraConfig};
+use crate::clock::{Clock, MonotonicClock, StepClock};
+use crate::config::{Config, ConvertError, DesiredFeatures, DetectorKind, ServoBackend};
+use crate::control::LoopBus;
+use crate::control::features::FeatureTracker;
+use crate::control::stats::LoopStats;
+use crate::control::vision::{self, VisionPipeline, VisionThread};
+use crate::control::{ControlLoop, LoopParts, LoopSettings, StopAfter, rt};
+use crate::ctl::CtlServer;
+use crate::detect::KeypointDetector;
+use crate::detect::onnx::{OnnxConfig, OnnxDetector};
+use crate::detect::truth::{self, TruthDetector, TruthFaults, TruthTarget};
+use crate::ibvs::{Controller, Goal, IbvsError};
+use crate::mailbox::mailbox;
+use crate::servo::{BusError, DynamixelBus, JointBus};
+use crate::telemetry::csv::CsvWriter;
+use crate::telemetry::{BackgroundPublisher, Publisher, StateSink};
+
+/// Why the daemon could not be built or run.
+#[derive(Debug, thiserror::Error)]
+pub enum DaemonError {
+    /// A config section did not convert.
+    #[error(transparent)]
+    Convert(#[from] ConvertError),
+    /// The controller refused its settings.
+    #[error("controller: {0}")]
+    Controller(#[from] IbvsError),
+    /// The servo bus failed.
+    #[error(transparent)]
+    Bus(#[from] BusError),
+    /// The mock servo chain failed.
+    #[error(transparent)]
+    Sim(#[from] ibvs_sim::servos::SimError),
+    /// A thread or file could not be created.
+    #[error("{what}: {source}")]
+    Io {
+        /// What was being done.
+        what: String,
+        /// The error.
+        source: std::io::Error,
+    },
+    /// The config asks for something this build or mode cannot do.
+    #[error("{0}")]
+    Unsupported(String),
+    /// The operator socket could not be opened.
+    #[error("operator socket: {0}")]
+    Ctl(#[from] crate::ctl::CtlError),
+    /// The goal cannot be computed.
+    #[error("goal: {0}")]
+    Goal(String),
+}
+
+/// Command-line level choices of `ibvsd run`.
+#[derive(Debug, Clone, Default)]
+pub struct RunOptions {
+    /// Run against the in-process mock servo chain (and sim camera).
+    pub sim: bool,
+    /// Stepped clock, one period per cycle, no sleeping.
+    pub lockstep: bool,
+    /// Start servoing at once (implied by `sim`).
+    pub autostart: bool,
+    /// Write every State as CSV here.
+    pub record: Option<PathBuf>,
+    /// Extra busy CPU per vision frame (benchmark load).
+    pub vision_load: Duration,
+    /// With the truth detector, still render every frame with the sim
+    /// camera (realistic vision-thread load; the truth ignores the pixels).
+    pub render: bool,
+}
+
+/// What a finished run measured.
+#[derive(Debug, Clone)]
+pub struct RunSummary {
+    /// Loop statistics.
+    pub stats: LoopStats,
+    /// Mock servo snapshots (joint ids in order) after the stop, sim only.
+    pub final_servos: Vec<ServoSnapshot>,
+    /// Vision frames processed.
+    pub frames: u64,
+}
+
+/// The assembled daemon.
+pub struct Daemon {
+    /// The control loop (tests step it with `cycle()`).
+    pub control: ControlLoop,
+    clock: Arc<dyn Clock>,
+    vision: Option<VisionPipeline>,
+    chain: Option<MockChain>,
+    joint_ids: [u8; 4],
+    truth_faults: Option<TruthFaults>,
+    ctl_server: Option<CtlServer>,
+    loop_cfg: crate::config::LoopConfig,
+}
+
+impl std::fmt::Debug for Daemon {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Daemon")
+            .field("control", &self.control)
+            .field("sim", &self.chain.is_some())
+            .finish_non_exhaustive()
+    }
+}
+
+/// The sim scene's target as the truth detector sees it.
+pub fn sim_target(cfg: &Config) -> TruthTarget {
+    TruthTarget {
+        centre: cfg.sim.tea_bag_centre,
+        size: cfg.sim.tea_bag_size,
+        yaw: cfg.sim.tea_bag_yaw,
+    }
+}
+
+/// The sim camera: renders the config's scene from the mock arm's true
+/// pose (forward kinematics of the true joint angles + camera mount).
+pub fn sim_camera(
+    cfg: &Config,
+    chain: &MockChain,
+    arm: crate::kinematics::Arm<4>,
+    clock: Arc<dyn Clock>,
+) -> Result<SimCamera, DaemonError> {
+    use ibvs_sim::render::{Intrinsics as RenderK, SceneParams, Target};
+    let k = cfg.detector_intrinsics()?;
+    let mut scene = SceneParams::default_scene();
+    scene.seed = cfg.sim.seed;
+    if let Target::TeaBag(b) = &mut scene.target {
+        b.center = [cfg.sim.tea_bag_centre[0], cfg.sim.tea_bag_centre[1]];
+        b.yaw = cfg.sim.tea_bag_yaw;
+        b.length = cfg.sim.tea_bag_size[0];
+        b.width = cfg.sim.tea_bag_size[1];
+    }
+    let config = SimCameraConfig {
+        intrinsics: RenderK {
+            fx: k.fx,
+            fy: k.fy,
+            u0: k.u0,
+            v0: k.v0,
+            width: k.width,
+            height: k.height,
+        },
+        fps: f64::from(cfg.camera.frame_rate.max(1)),
+        scene,
+        ..SimCameraConfig::default()
+    };
+    let state = chain.arm();
+    let pose = Box::new(move || {
+        let a = state.joint_angles();
+        let q: [f64; 4] = a.get(..4)?.try_into().ok()?;
+        let p = arm.camera_pose(&q);
+        let rot = UnitQuaternion::from_rotation_matrix(&p.rotation);
+        Some(Isometry3::from_parts(
+            Translation3::from(p.translation.vector),
+            rot,
+        ))
+    });
+    SimCamera::new(config, pose, clock).map_err(|e| DaemonError::Unsupported(e.to_string()))
+}
+
+/// The camera for a detector that needs pixels: the sim camera in sim, a
+/// replay folder for `camera.source = "replay"`.
+fn image_camera(
+    cfg: &Config,
+    chain: Option<&MockChain>,
+    arm: crate::kinematics::Arm<4>,
+    clock: &Arc<dyn Clock>,
+) -> Result<Box<dyn Camera>, DaemonError> {
+    use crate::config::CameraSource;
+    match (cfg.camera.source, chain) {
+        (CameraSource::Sim, Some(chain)) => {
+            Ok(Box::new(sim_camera(cfg, chain, arm, clock.clone())?))
+        }
+        (CameraSource::Replay, _) => {
+            let dir = cfg.camera.replay_path.as_ref().ok_or_else(|| {
+                DaemonError::Unsupported(
+                    "camera.source = \"replay\" needs camera.replay_path".into(),
+                )
+            })?;
+            let cam = crate::camera::replay::ReplayCamera::open(dir, true)
+                .map_err(|e| DaemonError::Unsupported(e.to_string()))?;
+            Ok(Box::new(cam))
+        }
+        (source, _) => Err(DaemonError::Unsupported(format!(
+            "camera.source = {source:?} is not available here (sim needs --sim; no V4L2 source in this build)"
+        ))),
+    }
+}
+
+/// States queued for the telemetry thread (over a second at 200 Hz).
+const TELEMETRY_QUEUE: usize = 256;
+
+/// Transaction deadline used against the mock: the mock is a thread on a
+/// possibly loaded machine, not a servo, so a late reply should cost an
+/// overrun rather than a bus fault. Lockstep does not care about wall time.
+const SIM_DEADLINE_LOCKSTEP_US: u32 = 500_000;
+const SIM_DEADLINE_REALTIME_US: u32 = 20_000;
+
+impl Daemon {
+    /// Build every part from `cfg`; `extra_sink` also receives each State.
+    pub fn build(
+        cfg: &Config,
+        opts: &RunOptions,
+        extra_sink: Option<Box<dyn StateSink>>,
+    ) -> Result<Daemon, DaemonError> {
+        let sim = opts.sim || cfg.servo.backend == ServoBackend::Sim;
+        if opts.lockstep && !sim {
+            return Err(DaemonError::Unsupported(
+                "--lockstep needs the simulated servo chain (--sim)".into(),
+            ));
+        }
+        let step_clock = StepClock::new();
+        let clock: Arc<dyn Clock> = if opts.lockstep {
+            Arc::new(step_clock.clone())
+        } else {
+            Arc::new(MonotonicClock)
+        };
+        let arm = cfg.arm()?;
+        let limits = cfg.joint_limits()?;
+        let k = cfg.detector_intrinsics()?;
+        let target = sim_target(cfg);
+
+        // Servo bus (mock chain on a pty in sim).
+        let mut dcfg = cfg.dynamixel_config();
+        let chain = if sim {
+            let mut ids = cfg.servo.ids.to_vec();
+            ids.push(cfg.servo.gripper_id);
+            let chain_cfg = ChainConfig {
+                ids,
+                gripper_id: Some(cfg.servo.gripper_id),
+                baud: cfg.servo.baud,
+                initial_angles: (0..4)
+                    .map(|i| cfg.sim.q0[i] - cfg.robot.joint_offsets[i])
+                    .collect(),
+                joint_limits: cfg
+                    .robot
+                    .joint_limits
+                    .iter()
+                    .map(|l| (l[0], l[1]))
+                    .collect(),
+                ..ChainConfig::default()
+            };
+            let time: Arc<dyn ibvs_sim::TimeSource> = clock.clone();
+            let chain = MockChain::spawn(chain_cfg, time)?;
+            dcfg.port = chain.tty_path().to_path_buf();
+            dcfg.cycle_deadline_us = if opts.lockstep {
+                SIM_DEADLINE_LOCKSTEP_US
+            } else {
+                dcfg.cycle_deadline_us.max(SIM_DEADLINE_REALTIME_US)
+            };
+            // verify_goals stays on: in lockstep it is the barrier that
+            // makes the mock apply a goal before stepped time moves on.
+            Some(chain)
+        } else {
+            None
+        };
+        let mut bus = DynamixelBus::open(dcfg)?;
+        let joints_now = bus.read_state()?;
+
+        // Vision.
+        let (writer, reader) = mailbox(None);
+        let frame_period = (!opts.lockstep)
+            .then(|| Duration::from_secs_f64(1.0 / f64::from(cfg.camera.frame_rate.max(1))));
+        let (detector, camera, truth_faults): (Box<dyn KeypointDetector>, _, _) = match cfg
+            .detector
+            .kind
+        {
+            DetectorKind::Truth => {
+                let chain = chain.as_ref().ok_or_else(|| {
+                    DaemonError::Unsupported(
+                        "detector.kind = \"truth\" needs the simulator (--sim)".into(),
+                    )
+                })?;
+                let d = TruthDetector::new(chain.arm(), arm, k, target);
+                let f = d.faults();
+                let cam: Box<dyn Camera> = if opts.render {
+                    Box::new(sim_camera(cfg, chain, arm, clock.clone())?)
+                } else {
+                    Box::new(StampCamera::new(
+                        clock.clone(),
+                        [k.width, k.height],
+                        frame_period,
+                    ))
+                };
+                (Box::new(d), cam, Some(f))
+            }
+            DetectorKind::Onnx => {
+                let onnx = OnnxConfig::from_detector_config(&cfg.detector)
+                    .and_then(|c| OnnxDetector::load(&c))
+                    .map_err(|e| DaemonError::Unsupported(e.to_string()))?;
+                (
+                    Box::new(onnx),
+                    image_camera(cfg, chain.as_ref(), arm, &clock)?,
+                    None,
+                )
+            }
+            other => {
+                // Glue point for the classical detectors (quad, apriltag):
+                // same shape as the onnx arm, with `image_camera`.
+                return Err(DaemonError::Unsupported(format!(
+                    "detector.kind = {other:?} is not wired into `run` in this build (truth, onnx)"
+                )));
+            }
+        };
+        let mut pipeline = VisionPipeline::new(camera, detector, writer);
+        pipeline.set_busy_work(opts.vision_load);
+        let vision_flags = pipeline.flags();
+
+        // Controller and goal.
+        let controller = Controller::new(arm, k, limits, cfg.controller_config()?)?;
+        let goal = match &cfg.ibvs.desired {
+            DesiredFeatures::Joints(q_star) => {
+                let (c, z) = truth::observe(&arm, &k, &target, q_star).ok_or_else(|| {
+                    DaemonError::Goal(format!(
+                        "the sim target is not fully in view at ibvs.desired.joints = {q_star:?}"
+                    ))
+                })?;
+                Goal {
+                    s_star: std::array::from_fn(|i| c[i / 2][i % 2]),
+                    z_star: z,
+                }
+            }
+            DesiredFeatures::Corners(c) => {
+                let [sx, sy] = cfg.pixel_scale();
+                let s_star =
+                    std::array::from_fn(|i| c[i / 2][i % 2] * if i % 2 == 0 { sx } else { sy });
+                // Z* only matters for the desired/mean interaction matrix:
+                // take the target plane's depth seen from the start pose.
+                let z_star =
+                    truth::observe(&arm, &k, &target, &joints_now.q).map_or([0.3; 4], |(_, z)| z);
+                Goal { s_star, z_star }
+            }
+        };
+
+        let settings = LoopSettings {
+            autostart: opts.sim || opts.autostart,
+            ..LoopSettings::from_config(cfg)
+        };
+        let tracker = FeatureTracker::new(
+            reader,
+            k,
+            settings.feature_timeout,
+            settings.propagate,
+            settings.max_jump_px,
+        );
+        let mut sinks: Vec<Box<dyn StateSink>> = Vec::new();
+        if let Some(s) = extra_sink {
+            sinks.push(s);
+        }
+        if cfg.telemetry.enabled {
+            let t = &cfg.telemetry;
+            // Telemetry is for monitors, not safety: run without it rather
+            // than not at all.
+            // On its own thread: iceoryx2 allocates per loan, the control
+            // thread only copies the State into a bounded queue.
+            match Publisher::open(&t.service, t.subscriber_buffer, t.max_subscribers)
+                .and_then(|p| BackgroundPublisher::spawn(p, TELEMETRY_QUEUE))
+            {
+                Ok(p) => sinks.push(Box::new(p)),
+                Err(e) => tracing::warn!("telemetry disabled: {e}"),
+            }
+        }
+        if let Some(path) = &opts.record {
+            let io_err = |source| DaemonError::Io {
+                what: format!("creating {}", path.display()),
+                source,
+            };
+            let file = std::fs::File::create(path).map_err(io_err)?;
+            // Buffered: one write(2) per ~64 KiB (a few hundred cycles).
+            let out = std::io::BufWriter::with_capacity(64 * 1024, file);
+            sinks.push(Box::new(CsvWriter::new(out).map_err(io_err)?));
+        }
+        // Operator socket. In sim a busy socket (another sim running) only
+        // costs the operator commands; on a robot it is fatal: nobody could
+        // start the loop.
+        let (ctl_server, queue) = if cfg.ctl.enabled {
+            match CtlServer::spawn(&cfg.ctl) {
+                Ok((server, queue)) => (Some(server), Some(queue)),
+                Err(e) if sim => {
+                    tracing::warn!("operator socket disabled: {e}");
+                    (None, None)
+                }
+                Err(e) => return Err(DaemonError::Ctl(e)),
+            }
+        } else {
+            (None, None)
+        };
+        let (loop_vision, thread_vision) = if opts.lockstep {
+            (Some(pipeline), None)
+        } else {
+            (None, Some(pipeline))
+        };
+        let control = ControlLoop::new(LoopParts {
+            clock: clock.clone(),
+            bus: Box::new(bus) as Box<dyn LoopBus>,
+            tracker,
+            vision: loop_vision,
+            vision_flags,
+            controller,
+            goal,
+            sink: Box::new(sinks),
+            commands: queue,
+            settings,
+        });
+        Ok(Daemon {
+            control,
+            clock,
+            vision: thread_vision,
+            chain,
+            joint_ids: cfg.servo.ids,
+            truth_faults,
+            ctl_server,
+            loop_cfg: cfg.control_loop.clone(),
+        })
+    }
+
+    /// The mock servo chain, in sim.
+    pub fn chain(&self) -> Option<&MockChain> {
+        self.chain.as_ref()
+    }
+
+    /// The truth detector's fault hook, when it is the detector.
+    pub fn truth_faults(&self) -> Option<&TruthFaults> {
+        self.truth_faults.as_ref()
+    }
+
+    /// The operator socket, when it is open.
+    pub fn ctl_socket(&self) -> Option<&std::path::Path> {
+        self.ctl_server.as_ref().map(CtlServer::socket_path)
+    }
+
+    /// The shared clock.
+    pub fn clock(&self) -> &Arc<dyn Clock> {
+        &self.clock
+    }
+
+    /// Snapshots of the mock's joint servos (sim only).
+    pub fn servo_snapshots(&self) -> Vec<ServoSnapshot> {
+        self.chain.as_ref().map_or_else(Vec::new, |c| {
+            self.joint_ids
+                .iter()
+                .filter_map(|id| c.servo_snapshot(*id))
+                .collect()
+        })
+    }
+
+    /// Run: vision thread (real time), real-time settings on the calling
+    /// (control) thread, the loop until `until` or `stop`, then zero
+    /// velocity on every joint.
+    pub fn run(mut self, until: StopAfter, stop: &AtomicBool) -> Result<RunSummary, DaemonError> {
+        let thread: Option<VisionThread> = match self.vision.take() {
+            Some(p) => Some(vision::spawn(p).map_err(|source| DaemonError::Io {
+                what: "spawning the vision thread".into(),
+                source,
+            })?),
+            None => None,
+        };
+        for w in rt::apply_to_current_thread(&self.loop_cfg) {
+            tracing::warn!("{w}");
+        }
+        let result = self.control.run(until, stop);
+        let frames = thread.and_then(|t| t.stop()).map_or(0, |p| p.frames());
+        result?;
+        Ok(RunSummary {
+            stats: self.control.stats().clone(),
+            final_servos: self.servo_snapshots(),
+            frames,
+        })
+    }
+}
