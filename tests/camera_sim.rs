@@ -82,14 +82,19 @@ fn real_clock_paces_frames_at_the_frame_rate() {
         cam.grab(&mut f).unwrap();
         stamps.push(f.stamp);
     }
-    // Lower bounds only (a late wake-up can only make gaps longer).
+    // Frames never bunch (each stamp later than the last) and the source is
+    // never faster than its rate: 3 frame periods after the first frame
+    // the last one cannot have come earlier than 2 periods later (the first
+    // frame itself may have been late by up to a period). Only lower bounds:
+    // a VM stall can make any gap longer.
     for w in stamps.windows(2) {
-        assert!(
-            w[1] - w[0] >= Duration::from_millis(19),
-            "frames {:?} apart",
-            w[1] - w[0]
-        );
+        assert!(w[1] > w[0], "stamps {stamps:?} not increasing");
     }
+    let span = stamps[3] - stamps[0];
+    assert!(
+        span >= Duration::from_millis(40),
+        "4 frames within {span:?} at 50 fps"
+    );
 }
 
 #[test]

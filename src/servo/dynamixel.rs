@@ -37,6 +37,9 @@ use super::units::{self, JointCalibration};
 use super::{BusError, JointBus, JointState, JointVec, N_JOINTS, ServoHealth};
 
 /// Start-up step names, as they appear in [`BusError::Startup`].
+/// Pings tried per servo at start-up before it is declared missing.
+const PING_ATTEMPTS: u32 = 3;
+
 pub mod step {
     /// Ping the servo.
     pub const PING: &str = "ping";
@@ -335,10 +338,22 @@ impl DynamixelBus {
     /// Common part: ping, model, hardware error, torque off, return delay.
     fn start_common(&mut self, id: u8) -> Result<(), BusError> {
         let fail = |step: &'static str, reason: String| BusError::Startup { id, step, reason };
-        let ping = self
-            .bus
-            .ping(id)
-            .map_err(|e| fail(step::PING, describe_transfer(&e)))?;
+        // A servo that was just powered (or a mock thread that was just
+        // descheduled) can miss one ping; a missing servo misses them all.
+        let mut attempt = 0;
+        let ping = loop {
+            attempt += 1;
+            match self.bus.ping(id) {
+                Ok(p) => break p,
+                Err(e) if attempt >= PING_ATTEMPTS => {
+                    return Err(fail(
+                        step::PING,
+                        format!("{} ({attempt} attempts)", describe_transfer(&e)),
+                    ));
+                }
+                Err(_) => continue,
+            }
+        };
         if ping.data.model != ct::MODEL_XM430_W350 {
             return Err(fail(
                 step::MODEL,
