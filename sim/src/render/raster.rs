@@ -74,6 +74,11 @@ impl Bbox {
             y1: self.y1.max(o.y1),
         }
     }
+    /// Whether `o` widened by `m` overlaps this box.
+    #[inline]
+    fn overlaps(&self, o: &Bbox, m: f32) -> bool {
+        self.x1 > o.x0 - m && self.x0 < o.x1 + m && self.y1 > o.y0 - m && self.y0 < o.y1 + m
+    }
     #[inline]
     fn contains(&self, x: f32, y: f32, m: f32) -> bool {
         x > self.x0 - m && x < self.x1 + m && y > self.y0 - m && y < self.y1 + m
@@ -168,7 +173,7 @@ impl Obj {
     }
 
     fn albedo(&self, lx: f32, ly: f32, detail: &Texture) -> [f32; 3] {
-        let n = detail.sample_wrap(lx * 4000.0 + 31.0, ly * 4000.0 + 17.0)[0];
+        let n = detail.sample_wrap_n::<1>(lx * 4000.0 + 31.0, ly * 4000.0 + 17.0)[0];
         let base = match self.pattern {
             Pattern::Solid => self.color,
             Pattern::Stripes => {
@@ -216,7 +221,10 @@ struct BagGeom {
     /// Contact-shadow offset in the bag frame (shadow falls away from the light).
     ao_shift: [f32; 2],
     string: Vec<[f32; 2]>,
+    /// Around the string and the tag (and the bag): gates the tag test.
     string_bbox: Bbox,
+    /// Around the string's points only: gates the segment distances.
+    cord_bbox: Bbox,
     string_color: [f32; 3],
     tag: Option<(Obj, [f32; 3])>,
 }
@@ -496,6 +504,7 @@ impl Scene {
                 let az = params.lighting.azimuth as f32 - b.yaw as f32;
                 let ao_shift = [-az.cos() * 0.0015, -az.sin() * 0.0015];
                 let (mut string, mut string_bbox, mut tag) = (Vec::new(), bbox, None);
+                let mut cord_bbox: Option<Bbox> = None;
                 if let Some(t) = &b.tag {
                     let start = [hl - 0.003, 0.0];
                     let end = [
@@ -512,7 +521,9 @@ impl Scene {
                         string.push(frame.to_world(lx, ly));
                     }
                     for p in &string {
-                        string_bbox = string_bbox.union(Bbox::around(*p, 0.002));
+                        let pb = Bbox::around(*p, 0.002);
+                        string_bbox = string_bbox.union(pb);
+                        cord_bbox = Some(cord_bbox.map_or(pb, |c| c.union(pb)));
                     }
                     let tc = frame.to_world(t.offset[0] as f32, t.offset[1] as f32);
                     let tyaw = b.yaw + t.yaw;
@@ -540,6 +551,13 @@ impl Scene {
                     ao_shift,
                     string,
                     string_bbox,
+                    // No string: an empty box (nothing is inside it).
+                    cord_bbox: cord_bbox.unwrap_or(Bbox {
+                        x0: f32::INFINITY,
+                        y0: f32::INFINITY,
+                        x1: f32::NEG_INFINITY,
+                        y1: f32::NEG_INFINITY,
+                    }),
                     string_color: scale3(b.paper, 0.95),
                     tag,
                 }))
@@ -674,13 +692,13 @@ impl Scene {
         let ks = k / (1 << level) as f32;
         let [c, s] = self.table_rot;
         let (u, v) = (c * x + s * y, -s * x + c * y);
-        let t = self.table[level].sample_wrap(
+        let t = self.table[level].sample_wrap_n::<3>(
             (u + self.table_origin[0]) * ks,
             (v + self.table_origin[1]) * ks,
         );
         // Fine grain only where a pixel is small enough to see it.
         if fp < 0.0006 {
-            let d = self.detail.sample_wrap(x * 8000.0, y * 8000.0)[0];
+            let d = self.detail.sample_wrap_n::<1>(x * 8000.0, y * 8000.0)[0];
             scale3([t[0], t[1], t[2]], 1.0 + self.detail_gain * (d - 0.5))
         } else {
             [t[0], t[1], t[2]]
@@ -780,14 +798,18 @@ impl Scene {
                             return (c, near);
                         }
                     }
-                    let mut d2 = f32::INFINITY;
-                    for w in b.string.windows(2) {
-                        d2 = d2.min(dist2_segment(x, y, w[0], w[1]));
-                    }
-                    let sd = d2.sqrt() - 0.0003;
-                    near = near.min(sd.abs());
-                    if sd < 0.0 {
-                        return (b.string_color, near);
+                    // Beyond the cord's box by more than fp the string is
+                    // farther than fp: neither hit nor near an edge.
+                    if b.cord_bbox.contains(x, y, fp) {
+                        let mut d2 = f32::INFINITY;
+                        for w in b.string.windows(2) {
+                            d2 = d2.min(dist2_segment(x, y, w[0], w[1]));
+                        }
+                        let sd = d2.sqrt() - 0.0003;
+                        near = near.min(sd.abs());
+                        if sd < 0.0 {
+                            return (b.string_color, near);
+                        }
                     }
                 }
             }
@@ -811,7 +833,7 @@ impl Scene {
                                 }
                             }
                         }
-                        let n = self.detail.sample_wrap(x * 6000.0, y * 6000.0)[0];
+                        let n = self.detail.sample_wrap_n::<1>(x * 6000.0, y * 6000.0)[0];
                         let paper = scale3(t.paper, 0.97 + 0.06 * n);
                         return (if white { paper } else { scale3(paper, 0.06) }, near);
                     }
@@ -831,6 +853,33 @@ impl Scene {
             }
         }
         (scale3(self.table_albedo(x, y, fp), ao), near)
+    }
+
+    /// Whether every point of `area` sees only the table: no shape's box,
+    /// widened by the footprint `fp` (and the contact-shadow reach), meets
+    /// it. There [`Scene::sample`] is exactly the table's colour with no
+    /// edge nearby, so a whole span of pixels can skip the shape tests.
+    fn only_table(&self, area: &Bbox, fp: f32) -> bool {
+        if self.above.iter().any(|o| area.overlaps(&o.bbox, fp)) {
+            return false;
+        }
+        let target = match &self.target {
+            TargetGeom::Bag(b) => area.overlaps(&b.bbox, fp) || area.overlaps(&b.string_bbox, fp),
+            TargetGeom::Tags(t) => area.overlaps(&t.bbox, fp),
+        };
+        !target
+            && !self
+                .below
+                .iter()
+                .any(|o| area.overlaps(&o.bbox, fp + AO_REACH))
+    }
+
+    /// [`Scene::sample`] where [`Scene::only_table`] holds.
+    #[inline]
+    fn sample_table(&self, x: f32, y: f32, fp: f32) -> [f32; 3] {
+        let alb = self.table_albedo(x, y, fp);
+        let l = self.light(x, y);
+        [alb[0] * l[0], alb[1] * l[1], alb[2] * l[2]]
     }
 
     /// The four ground-truth points in the world with their tag ids.
@@ -1099,44 +1148,82 @@ fn render_pass(
         Some((cx + s * dx, cy + s * dy, s, dz))
     };
     const SUB: [f32; 4] = [0.125, 0.375, 0.625, 0.875];
+    /// Pixels per span: spans whose footprint on the table meets no shape
+    /// take the table-only path.
+    const SPAN: usize = 16;
+    let mut hits = [(0.0f32, 0.0f32, 0.0f32); SPAN];
     for j in 0..h {
-        for i in 0..w {
-            let idx = j * w + i;
-            let c = centers[idx];
-            let Some((x, y, s, dz)) = hit(c[0], c[1]) else {
-                emit(idx, background);
-                continue;
+        for i0 in (0..w).step_by(SPAN) {
+            let n = SPAN.min(w - i0);
+            let mut area = Bbox {
+                x0: f32::INFINITY,
+                y0: f32::INFINITY,
+                x1: f32::NEG_INFINITY,
+                y1: f32::NEG_INFINITY,
             };
-            let len2 = c[0] * c[0] + c[1] * c[1] + 1.0;
-            let fp = s * pix * len2 / -dz;
-            let (rgb, near) = scene.sample(x, y, fp);
-            if near >= fp {
-                emit(idx, rgb);
-                continue;
-            }
-            // Near an edge: 4 × 4 supersampling with rays interpolated
-            // between the pixel's corner rays.
-            let c00 = corners[j * (w + 1) + i];
-            let c10 = corners[j * (w + 1) + i + 1];
-            let c01 = corners[(j + 1) * (w + 1) + i];
-            let c11 = corners[(j + 1) * (w + 1) + i + 1];
-            let mut sum = [0.0f32; 3];
-            for b in SUB {
-                for a in SUB {
-                    let rx = (c00[0] * (1.0 - a) + c10[0] * a) * (1.0 - b)
-                        + (c01[0] * (1.0 - a) + c11[0] * a) * b;
-                    let ry = (c00[1] * (1.0 - a) + c10[1] * a) * (1.0 - b)
-                        + (c01[1] * (1.0 - a) + c11[1] * a) * b;
-                    let col = match hit(rx, ry) {
-                        Some((x, y, _, _)) => scene.sample_at(x, y, fp * 0.25).0,
-                        None => background,
-                    };
-                    sum[0] += col[0];
-                    sum[1] += col[1];
-                    sum[2] += col[2];
+            let mut fp_max = 0.0f32;
+            let mut all_hit = true;
+            for (k, slot) in hits[..n].iter_mut().enumerate() {
+                let c = centers[j * w + i0 + k];
+                match hit(c[0], c[1]) {
+                    Some((x, y, s, dz)) => {
+                        let len2 = c[0] * c[0] + c[1] * c[1] + 1.0;
+                        let fp = s * pix * len2 / -dz;
+                        *slot = (x, y, fp);
+                        area.x0 = area.x0.min(x);
+                        area.x1 = area.x1.max(x);
+                        area.y0 = area.y0.min(y);
+                        area.y1 = area.y1.max(y);
+                        fp_max = fp_max.max(fp);
+                    }
+                    None => {
+                        *slot = (f32::NAN, f32::NAN, f32::NAN);
+                        all_hit = false;
+                    }
                 }
             }
-            emit(idx, scale3(sum, 1.0 / 16.0));
+            if all_hit && scene.only_table(&area, fp_max) {
+                for (k, &(x, y, fp)) in hits[..n].iter().enumerate() {
+                    emit(j * w + i0 + k, scene.sample_table(x, y, fp));
+                }
+                continue;
+            }
+            for (k, &(x, y, fp)) in hits[..n].iter().enumerate() {
+                let i = i0 + k;
+                let idx = j * w + i;
+                if x.is_nan() {
+                    emit(idx, background);
+                    continue;
+                }
+                let (rgb, near) = scene.sample(x, y, fp);
+                if near >= fp {
+                    emit(idx, rgb);
+                    continue;
+                }
+                // Near an edge: 4 × 4 supersampling with rays interpolated
+                // between the pixel's corner rays.
+                let c00 = corners[j * (w + 1) + i];
+                let c10 = corners[j * (w + 1) + i + 1];
+                let c01 = corners[(j + 1) * (w + 1) + i];
+                let c11 = corners[(j + 1) * (w + 1) + i + 1];
+                let mut sum = [0.0f32; 3];
+                for b in SUB {
+                    for a in SUB {
+                        let rx = (c00[0] * (1.0 - a) + c10[0] * a) * (1.0 - b)
+                            + (c01[0] * (1.0 - a) + c11[0] * a) * b;
+                        let ry = (c00[1] * (1.0 - a) + c10[1] * a) * (1.0 - b)
+                            + (c01[1] * (1.0 - a) + c11[1] * a) * b;
+                        let col = match hit(rx, ry) {
+                            Some((x, y, _, _)) => scene.sample_at(x, y, fp * 0.25).0,
+                            None => background,
+                        };
+                        sum[0] += col[0];
+                        sum[1] += col[1];
+                        sum[2] += col[2];
+                    }
+                }
+                emit(idx, scale3(sum, 1.0 / 16.0));
+            }
         }
     }
 }

@@ -175,18 +175,55 @@ impl Texture {
     /// Bilinear lookup at texel coordinates (centres at +0.5), wrapping;
     /// the texture's sides must be powers of two.
     #[inline]
+    #[cfg(test)]
     pub fn sample_wrap(&self, x: f32, y: f32) -> [f32; 4] {
+        self.sample_wrap_n::<4>(x, y)
+    }
+
+    /// The first `N` channels of [`Texture::sample_wrap`] (same values,
+    /// less work: the table needs three, the grain texture one).
+    #[inline(always)]
+    pub fn sample_wrap_n<const N: usize>(&self, x: f32, y: f32) -> [f32; N] {
         let (x, y) = (x - 0.5, y - 0.5);
         let (fx, fy) = (ffloor(x), ffloor(y));
         let (tx, ty) = (x - fx, y - fy);
-        // Power-of-two sizes wrap with a mask (an integer division here
-        // cost a third of the frame time).
         let (mw, mh) = (self.w - 1, self.h - 1);
         let x0 = (fx as i32 as usize) & mw;
         let y0 = (fy as i32 as usize) & mh;
         let x1 = (x0 + 1) & mw;
         let y1 = (y0 + 1) & mh;
-        self.blend(x0, y0, x1, y1, tx, ty)
+        self.blend_n::<N>(x0, y0, x1, y1, tx, ty)
+    }
+
+    #[inline(always)]
+    fn blend_n<const N: usize>(
+        &self,
+        x0: usize,
+        y0: usize,
+        x1: usize,
+        y1: usize,
+        tx: f32,
+        ty: f32,
+    ) -> [f32; N] {
+        let a = self.data[self.index(x0, y0)];
+        let b = self.data[self.index(x1, y0)];
+        let c = self.data[self.index(x0, y1)];
+        let d = self.data[self.index(x1, y1)];
+        let (wa, wb, wc, wd) = (
+            (1.0 - tx) * (1.0 - ty),
+            tx * (1.0 - ty),
+            (1.0 - tx) * ty,
+            tx * ty,
+        );
+        const S: f32 = 1.0 / 255.0;
+        std::array::from_fn(|k| {
+            let v = (f32::from(a[k]) * wa
+                + f32::from(b[k]) * wb
+                + f32::from(c[k]) * wc
+                + f32::from(d[k]) * wd)
+                * S;
+            v * v
+        })
     }
 
     /// Bilinear lookup at texel coordinates (centres at +0.5), clamped.
