@@ -29,11 +29,18 @@ fn probe() {
     let scene = Scene::new(&p).expect("scene");
     let bag = p.bag().expect("bag").center;
     let pose = look_at_pose([bag[0], bag[1], 0.0], 0.22, 0.2, 3.1, 0.1);
-    for k in [Intrinsics::zed_mini_320x180(), Intrinsics::zed_mini_720p()] {
+    // PROBE_QUICK: a few 320 × 180 frames only (for callgrind).
+    let quick = std::env::var_os("PROBE_QUICK").is_some();
+    let sizes = if quick {
+        vec![Intrinsics::zed_mini_320x180()]
+    } else {
+        vec![Intrinsics::zed_mini_320x180(), Intrinsics::zed_mini_720p()]
+    };
+    for k in sizes {
         for dist in [Distortion::default(), Distortion { k1: -0.1, k2: 0.02, ..Default::default() }] {
             let mut r = Renderer::new(k, dist).expect("renderer");
             let mut buf = vec![0u8; 3 * k.width as usize * k.height as usize];
-            let frames = if k.width > 400 { 6 } else { 40 };
+            let frames = if quick { 3 } else if k.width > 400 { 6 } else { 40 };
             let mut times = Vec::new();
             for i in 0..frames {
                 let opts = FrameOptions { frame_index: i, motion: None };
@@ -57,6 +64,9 @@ fn probe() {
                 digest(&buf)
             );
         }
+    }
+    if quick {
+        return;
     }
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
     let images = testset::load(&root.join("testsets/v1.json")).expect("load spec");

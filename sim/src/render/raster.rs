@@ -678,7 +678,7 @@ impl Scene {
 
     /// Table albedo; `fp` is the pixel footprint (m) and picks the mip
     /// level (no texture shimmer in distant views, and less memory traffic).
-    #[inline]
+    #[inline(always)]
     fn table_albedo(&self, x: f32, y: f32, fp: f32) -> [f32; 3] {
         let k = self.table_texel_per_m;
         let texels = fp * k;
@@ -706,7 +706,7 @@ impl Scene {
     }
 
     /// Irradiance × camera gain at a table point.
-    #[inline]
+    #[inline(always)]
     fn light(&self, x: f32, y: f32) -> [f32; 3] {
         let mut dir = self.directional;
         if let Some(s) = &self.shadow
@@ -727,19 +727,19 @@ impl Scene {
     /// shape boundary there (for the anti-aliasing decision).
     /// Like `sample` but with shape bounding boxes tested exactly (`fp`
     /// only chooses texture detail): used for the sub-samples.
-    #[inline]
+    #[inline(always)]
     fn sample_at(&self, x: f32, y: f32, fp: f32) -> ([f32; 3], f32) {
         self.sample(x, y, fp)
     }
 
-    #[inline]
+    #[inline(always)]
     fn sample(&self, x: f32, y: f32, fp: f32) -> ([f32; 3], f32) {
         let (alb, near) = self.albedo(x, y, fp);
         let l = self.light(x, y);
         ([alb[0] * l[0], alb[1] * l[1], alb[2] * l[2]], near)
     }
 
-    #[inline]
+    #[inline(always)]
     fn albedo(&self, x: f32, y: f32, fp: f32) -> ([f32; 3], f32) {
         let mut near = f32::INFINITY;
         for o in &self.above {
@@ -875,7 +875,7 @@ impl Scene {
     }
 
     /// [`Scene::sample`] where [`Scene::only_table`] holds.
-    #[inline]
+    #[inline(always)]
     fn sample_table(&self, x: f32, y: f32, fp: f32) -> [f32; 3] {
         let alb = self.table_albedo(x, y, fp);
         let l = self.light(x, y);
@@ -1119,8 +1119,48 @@ impl Renderer {
 }
 
 /// One pass over all pixels from one pose; `emit(pixel_index, linear_rgb)`.
+///
+/// Dispatches to a copy of [`render_pass_impl`] compiled for AVX2 where the
+/// CPU has it (floor without a branch, three-operand SIMD): the same IEEE
+/// operations in the same order (rustc never fuses a multiply and an add),
+/// so the pixels are bit-identical to the baseline x86-64 build.
 #[allow(clippy::too_many_arguments)]
 fn render_pass(
+    centers: &[[f32; 3]],
+    corners: &[[f32; 2]],
+    pix: f32,
+    k: Intrinsics,
+    scene: &Scene,
+    pose: &Isometry3<f64>,
+    emit: impl FnMut(usize, [f32; 3]),
+) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2 (checked just above).
+        unsafe { render_pass_avx2(centers, corners, pix, k, scene, pose, emit) };
+        return;
+    }
+    render_pass_impl(centers, corners, pix, k, scene, pose, emit);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn render_pass_avx2(
+    centers: &[[f32; 3]],
+    corners: &[[f32; 2]],
+    pix: f32,
+    k: Intrinsics,
+    scene: &Scene,
+    pose: &Isometry3<f64>,
+    emit: impl FnMut(usize, [f32; 3]),
+) {
+    render_pass_impl(centers, corners, pix, k, scene, pose, emit);
+}
+
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn render_pass_impl(
     centers: &[[f32; 3]],
     corners: &[[f32; 2]],
     pix: f32,

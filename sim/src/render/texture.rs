@@ -5,7 +5,7 @@
 
 /// SplitMix64: a fast, well-mixed 64-bit hash used for lattice noise and
 /// per-pixel sensor noise.
-#[inline]
+#[inline(always)]
 pub(crate) fn hash64(mut x: u64) -> u64 {
     x = x.wrapping_add(0x9E37_79B9_7F4A_7C15);
     x = (x ^ (x >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
@@ -205,10 +205,15 @@ impl Texture {
         tx: f32,
         ty: f32,
     ) -> [f32; N] {
-        let a = self.data[self.index(x0, y0)];
-        let b = self.data[self.index(x1, y0)];
-        let c = self.data[self.index(x0, y1)];
-        let d = self.data[self.index(x1, y1)];
+        // The block index separates into a column part and a row part, so
+        // the four texels cost two of each instead of four full indices.
+        let col = |x: usize| ((x >> 2) << 4) | (x & 3);
+        let row = |y: usize| (((y >> 2) * (self.w >> 2)) << 4) | ((y & 3) << 2);
+        let (c0, c1, r0, r1) = (col(x0), col(x1), row(y0), row(y1));
+        let a = self.data[r0 + c0];
+        let b = self.data[r0 + c1];
+        let c = self.data[r1 + c0];
+        let d = self.data[r1 + c1];
         let (wa, wb, wc, wd) = (
             (1.0 - tx) * (1.0 - ty),
             tx * (1.0 - ty),
@@ -227,7 +232,7 @@ impl Texture {
     }
 
     /// Bilinear lookup at texel coordinates (centres at +0.5), clamped.
-    #[inline]
+    #[inline(always)]
     pub fn sample_clamp(&self, x: f32, y: f32) -> [f32; 4] {
         let xm = (self.w - 1) as f32;
         let ym = (self.h - 1) as f32;
@@ -237,33 +242,10 @@ impl Texture {
         let (x0, y0) = (fx as usize, fy as usize);
         let x1 = (x0 + 1).min(self.w - 1);
         let y1 = (y0 + 1).min(self.h - 1);
-        self.blend(x0, y0, x1, y1, x - fx, y - fy)
+        self.blend_n::<4>(x0, y0, x1, y1, x - fx, y - fy)
     }
 
-    #[inline(always)]
-    fn blend(&self, x0: usize, y0: usize, x1: usize, y1: usize, tx: f32, ty: f32) -> [f32; 4] {
-        let a = self.data[self.index(x0, y0)];
-        let b = self.data[self.index(x1, y0)];
-        let c = self.data[self.index(x0, y1)];
-        let d = self.data[self.index(x1, y1)];
-        let (wa, wb, wc, wd) = (
-            (1.0 - tx) * (1.0 - ty),
-            tx * (1.0 - ty),
-            (1.0 - tx) * ty,
-            tx * ty,
-        );
-        const S: f32 = 1.0 / 255.0;
-        let mut out = [0.0; 4];
-        for k in 0..4 {
-            let v = (f32::from(a[k]) * wa
-                + f32::from(b[k]) * wb
-                + f32::from(c[k]) * wc
-                + f32::from(d[k]) * wd)
-                * S;
-            out[k] = v * v;
-        }
-        out
-    }
+
 }
 
 #[cfg(test)]
