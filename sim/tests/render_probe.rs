@@ -18,8 +18,9 @@ fn thread_cpu() -> f64 {
 }
 
 fn digest(buf: &[u8]) -> u64 {
-    buf.iter()
-        .fold(0xcbf2_9ce4_8422_2325u64, |h, &b| (h ^ u64::from(b)).wrapping_mul(0x100_0000_01b3))
+    buf.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &b| {
+        (h ^ u64::from(b)).wrapping_mul(0x100_0000_01b3)
+    })
 }
 
 #[test]
@@ -37,13 +38,29 @@ fn probe() {
         vec![Intrinsics::zed_mini_320x180(), Intrinsics::zed_mini_720p()]
     };
     for k in sizes {
-        for dist in [Distortion::default(), Distortion { k1: -0.1, k2: 0.02, ..Default::default() }] {
+        for dist in [
+            Distortion::default(),
+            Distortion {
+                k1: -0.1,
+                k2: 0.02,
+                ..Default::default()
+            },
+        ] {
             let mut r = Renderer::new(k, dist).expect("renderer");
             let mut buf = vec![0u8; 3 * k.width as usize * k.height as usize];
-            let frames = if quick { 3 } else if k.width > 400 { 6 } else { 40 };
+            let frames = if quick {
+                3
+            } else if k.width > 400 {
+                6
+            } else {
+                40
+            };
             let mut times = Vec::new();
             for i in 0..frames {
-                let opts = FrameOptions { frame_index: i, motion: None };
+                let opts = FrameOptions {
+                    frame_index: i,
+                    motion: None,
+                };
                 let t0 = thread_cpu();
                 r.render(&scene, &pose, &opts, &mut buf).expect("render");
                 times.push(thread_cpu() - t0);
@@ -52,7 +69,10 @@ fn probe() {
             let d0 = digest(&buf);
             let opts = FrameOptions {
                 frame_index: 3,
-                motion: Some(Motion { twist: [0.05, 0.0, 0.0, 0.0, 0.0, 0.3], exposure_s: 0.02 }),
+                motion: Some(Motion {
+                    twist: [0.05, 0.0, 0.0, 0.0, 0.0, 0.3],
+                    exposure_s: 0.02,
+                }),
             };
             r.render(&scene, &pose, &opts, &mut buf).expect("render");
             println!(

@@ -244,8 +244,6 @@ impl Texture {
         let y1 = (y0 + 1).min(self.h - 1);
         self.blend_n::<4>(x0, y0, x1, y1, x - fx, y - fy)
     }
-
-
 }
 
 #[cfg(test)]
