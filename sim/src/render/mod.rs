@@ -21,6 +21,8 @@ mod camera_model;
 mod jpeg;
 mod raster;
 mod scene;
+#[cfg(target_arch = "x86_64")]
+mod simd;
 pub mod testset;
 mod texture;
 mod truth;

@@ -50,11 +50,11 @@ impl Local {
 }
 
 #[derive(Debug, Clone, Copy)]
-struct Bbox {
-    x0: f32,
-    y0: f32,
-    x1: f32,
-    y1: f32,
+pub(super) struct Bbox {
+    pub(super) x0: f32,
+    pub(super) y0: f32,
+    pub(super) x1: f32,
+    pub(super) y1: f32,
 }
 
 impl Bbox {
@@ -247,13 +247,31 @@ enum TargetGeom {
 }
 
 #[derive(Debug, Clone, Copy)]
-struct ShadowGeom {
-    a: [f32; 2],
-    b: [f32; 2],
-    half_width: f32,
-    penumbra: f32,
-    strength: f32,
-    bbox: Bbox,
+pub(super) struct ShadowGeom {
+    pub(super) a: [f32; 2],
+    pub(super) b: [f32; 2],
+    pub(super) half_width: f32,
+    pub(super) penumbra: f32,
+    pub(super) strength: f32,
+    pub(super) bbox: Bbox,
+}
+
+/// What the table-only path reads from a [`Scene`] (for the SIMD kernel).
+#[derive(Debug, Clone, Copy)]
+pub(super) struct TableView<'a> {
+    pub(super) table: &'a [Texture],
+    pub(super) texel_per_m: f32,
+    pub(super) origin: [f32; 2],
+    pub(super) rot: [f32; 2],
+    pub(super) detail: &'a Texture,
+    pub(super) detail_gain: f32,
+    pub(super) shadow: Option<&'a ShadowGeom>,
+    pub(super) ambient: f32,
+    pub(super) directional: f32,
+    pub(super) hotspot: [f32; 2],
+    pub(super) hotspot_inv_r2: f32,
+    pub(super) hotspot_gain: f32,
+    pub(super) gain: [f32; 3],
 }
 
 /// A scene compiled for rendering: textures generated, shapes prepared.
@@ -874,6 +892,26 @@ impl Scene {
                 .any(|o| area.overlaps(&o.bbox, fp + AO_REACH))
     }
 
+    /// The table and lighting, for the SIMD table-only kernel.
+    #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+    pub(super) fn table_view(&self) -> TableView<'_> {
+        TableView {
+            table: &self.table,
+            texel_per_m: self.table_texel_per_m,
+            origin: self.table_origin,
+            rot: self.table_rot,
+            detail: &self.detail,
+            detail_gain: self.detail_gain,
+            shadow: self.shadow.as_ref(),
+            ambient: self.ambient,
+            directional: self.directional,
+            hotspot: self.hotspot,
+            hotspot_inv_r2: self.hotspot_inv_r2,
+            hotspot_gain: self.hotspot_gain,
+            gain: self.gain,
+        }
+    }
+
     /// [`Scene::sample`] where [`Scene::only_table`] holds.
     #[inline(always)]
     fn sample_table(&self, x: f32, y: f32, fp: f32) -> [f32; 3] {
@@ -933,8 +971,76 @@ pub struct Renderer {
     corners: Vec<[f32; 2]>,
     /// World footprint per unit distance of one pixel, with a safety factor.
     pix: f32,
+    /// Normalised squared radius of each pixel centre (vignetting).
+    r2: Vec<f32>,
     acc: Vec<[f32; 3]>,
+    /// One row of linear RGB.
+    row: Vec<[f32; 3]>,
     lut: Vec<u8>,
+    /// The same table as 32-bit entries, for SIMD gathers.
+    lut32: Vec<i32>,
+}
+
+/// The sensor stage: vignetting, noise, sRGB response, for one frame.
+pub(super) struct Finish<'a> {
+    pub(super) vig: f32,
+    pub(super) noise_seed: u64,
+    pub(super) read_noise: f32,
+    pub(super) shot_noise: f32,
+    pub(super) lut: &'a [u8],
+    pub(super) lut32: &'a [i32],
+}
+
+impl Finish<'_> {
+    /// One pixel: `idx` is its index in the image (seeds its noise).
+    #[inline(always)]
+    fn pixel(&self, idx: usize, rgb: [f32; 3], r2: f32, px: &mut [u8]) {
+        let v = (1.0 - self.vig * r2).max(0.0);
+        let h1 = hash64(self.noise_seed ^ idx as u64);
+        let u = |h: u64, s: u32| ((h >> s) & 0xFFFF) as f32 * (1.0 / 65536.0);
+        // Mostly luma noise (triangular) with a smaller chroma part, as
+        // a camera's ISP leaves it after demosaicing and chroma
+        // denoising; one hash per pixel.
+        let common = 0.85 * (u(h1, 0) + u(h1, 16) - 1.0);
+        let (cr, cb) = (u(h1, 32) - 0.5, u(h1, 48) - 0.5);
+        let tri = [
+            common + 0.5 * cr,
+            common - 0.25 * (cr + cb),
+            common + 0.5 * cb,
+        ];
+        // Shot noise from the pixel's luminance: one square root, not three.
+        let lum = (0.3 * rgb[0] + 0.59 * rgb[1] + 0.11 * rgb[2]) * v;
+        let sigma = (self.read_noise + self.shot_noise * lum.max(0.0).sqrt()) * 2.449;
+        for c in 0..3 {
+            let s = (rgb[c] * v).max(0.0);
+            let val = s + sigma * tri[c];
+            px[c] = self.lut[((val.clamp(0.0, 1.0)) * (LUT_N - 1) as f32) as usize];
+        }
+    }
+
+    /// A row of pixels starting at image index `base`.
+    fn row(&self, base: usize, rgb: &[[f32; 3]], r2: &[f32], out: &mut [u8]) {
+        let mut i0 = 0;
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            while i0 + 8 <= rgb.len() {
+                // SAFETY: AVX2 detected just above.
+                unsafe {
+                    super::simd::finish8(
+                        self,
+                        base + i0,
+                        &rgb[i0..i0 + 8],
+                        &r2[i0..i0 + 8],
+                        &mut out[3 * i0..3 * i0 + 24],
+                    )
+                };
+                i0 += 8;
+            }
+        }
+        for i in i0..rgb.len() {
+            self.pixel(base + i, rgb[i], r2[i], &mut out[3 * i..3 * i + 3]);
+        }
+    }
 }
 
 const LUT_N: usize = 4096;
@@ -967,12 +1073,14 @@ impl Renderer {
         let (w, h) = (intrinsics.width as usize, intrinsics.height as usize);
         let rmax2 = ((w * w + h * h) as f64) / 4.0;
         let mut centers = Vec::with_capacity(w * h);
+        let mut r2s = Vec::with_capacity(w * h);
         for j in 0..h {
             for i in 0..w {
                 let (u, v) = (i as f64 + 0.5, j as f64 + 0.5);
                 let r = model.pixel_ray(u, v);
                 let r2 = ((u - intrinsics.u0).powi(2) + (v - intrinsics.v0).powi(2)) / rmax2;
                 centers.push([r.x as f32, r.y as f32, r2 as f32]);
+                r2s.push(r2 as f32);
             }
         }
         let mut corners = Vec::with_capacity((w + 1) * (h + 1));
@@ -989,8 +1097,11 @@ impl Renderer {
             centers,
             corners,
             pix,
+            r2: r2s,
             acc: vec![[0.0; 3]; w * h],
+            row: vec![[0.0; 3]; w],
             lut: srgb_lut(),
+            lut32: srgb_lut().into_iter().map(i32::from).collect(),
         })
     }
 
@@ -1032,51 +1143,34 @@ impl Renderer {
             });
         }
         let sensor = &scene.params.sensor;
-        let vig = scene.params.lighting.vignetting;
-        let noise_seed = hash64(scene.params.seed ^ hash64(opts.frame_index ^ 0x5E45));
-        let lut = &self.lut;
-        let finish = |idx: usize, rgb: [f32; 3], r2: f32, px: &mut [u8]| {
-            let v = (1.0 - vig * r2).max(0.0);
-            let h1 = hash64(noise_seed ^ idx as u64);
-            let u = |h: u64, s: u32| ((h >> s) & 0xFFFF) as f32 * (1.0 / 65536.0);
-            // Mostly luma noise (triangular) with a smaller chroma part, as
-            // a camera's ISP leaves it after demosaicing and chroma
-            // denoising; one hash per pixel.
-            let common = 0.85 * (u(h1, 0) + u(h1, 16) - 1.0);
-            let (cr, cb) = (u(h1, 32) - 0.5, u(h1, 48) - 0.5);
-            let tri = [
-                common + 0.5 * cr,
-                common - 0.25 * (cr + cb),
-                common + 0.5 * cb,
-            ];
-            // Shot noise from the pixel's luminance: one square root, not three.
-            let lum = (0.3 * rgb[0] + 0.59 * rgb[1] + 0.11 * rgb[2]) * v;
-            let sigma = (sensor.read_noise + sensor.shot_noise * lum.max(0.0).sqrt()) * 2.449;
-            for c in 0..3 {
-                let s = (rgb[c] * v).max(0.0);
-                let val = s + sigma * tri[c];
-                px[c] = lut[((val.clamp(0.0, 1.0)) * (LUT_N - 1) as f32) as usize];
-            }
+        let fin = Finish {
+            vig: scene.params.lighting.vignetting,
+            noise_seed: hash64(scene.params.seed ^ hash64(opts.frame_index ^ 0x5E45)),
+            read_noise: sensor.read_noise,
+            shot_noise: sensor.shot_noise,
+            lut: &self.lut,
+            lut32: &self.lut32,
         };
+        let w = k.width as usize;
+        let (centers, corners, pix, r2) = (&self.centers, &self.corners, self.pix, &self.r2);
+        let row = &mut self.row;
         match opts.motion {
             None => {
-                let centers = &self.centers;
-                render_pass(
-                    &self.centers,
-                    &self.corners,
-                    self.pix,
-                    k,
-                    scene,
-                    pose,
-                    |idx, rgb| {
-                        finish(idx, rgb, centers[idx][2], &mut out[3 * idx..3 * idx + 3]);
-                    },
-                );
+                render_pass(centers, corners, pix, k, scene, pose, row, |j, rgb| {
+                    let base = j * w;
+                    fin.row(
+                        base,
+                        rgb,
+                        &r2[base..base + w],
+                        &mut out[3 * base..3 * (base + w)],
+                    );
+                });
             }
             Some(m) => {
                 const STEPS: usize = 8;
-                self.acc.iter_mut().for_each(|a| *a = [0.0; 3]);
-                let w = 1.0 / STEPS as f32;
+                let acc = &mut self.acc;
+                acc.iter_mut().for_each(|a| *a = [0.0; 3]);
+                let wt = 1.0 / STEPS as f32;
                 for s in 0..STEPS {
                     let tau = ((s as f64 + 0.5) / STEPS as f64 - 0.5) * m.exposure_s;
                     let t = &m.twist;
@@ -1085,28 +1179,21 @@ impl Renderer {
                         Vector3::new(t[3], t[4], t[5]) * tau,
                     );
                     let p = pose * delta;
-                    let acc = &mut self.acc;
-                    render_pass(
-                        &self.centers,
-                        &self.corners,
-                        self.pix,
-                        k,
-                        scene,
-                        &p,
-                        |idx, rgb| {
-                            let a = &mut acc[idx];
-                            a[0] += rgb[0] * w;
-                            a[1] += rgb[1] * w;
-                            a[2] += rgb[2] * w;
-                        },
-                    );
+                    render_pass(centers, corners, pix, k, scene, &p, row, |j, rgb| {
+                        for (a, c) in acc[j * w..(j + 1) * w].iter_mut().zip(rgb) {
+                            a[0] += c[0] * wt;
+                            a[1] += c[1] * wt;
+                            a[2] += c[2] * wt;
+                        }
+                    });
                 }
-                for idx in 0..n {
-                    finish(
-                        idx,
-                        self.acc[idx],
-                        self.centers[idx][2],
-                        &mut out[3 * idx..3 * idx + 3],
+                for j in 0..k.height as usize {
+                    let base = j * w;
+                    fin.row(
+                        base,
+                        &acc[base..base + w],
+                        &r2[base..base + w],
+                        &mut out[3 * base..3 * (base + w)],
                     );
                 }
             }
@@ -1118,7 +1205,8 @@ impl Renderer {
     }
 }
 
-/// One pass over all pixels from one pose; `emit(pixel_index, linear_rgb)`.
+/// One pass over all pixels from one pose: each row's linear RGB is built
+/// in `row` and handed to `on_row(row_index, row)`.
 ///
 /// Dispatches to a copy of [`render_pass_impl`] compiled for AVX2 where the
 /// CPU has it (floor without a branch, three-operand SIMD): the same IEEE
@@ -1132,15 +1220,16 @@ fn render_pass(
     k: Intrinsics,
     scene: &Scene,
     pose: &Isometry3<f64>,
-    emit: impl FnMut(usize, [f32; 3]),
+    row: &mut [[f32; 3]],
+    on_row: impl FnMut(usize, &[[f32; 3]]),
 ) {
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU supports AVX2 (checked just above).
-        unsafe { render_pass_avx2(centers, corners, pix, k, scene, pose, emit) };
+        unsafe { render_pass_avx2(centers, corners, pix, k, scene, pose, row, on_row) };
         return;
     }
-    render_pass_impl(centers, corners, pix, k, scene, pose, emit);
+    render_pass_impl::<false>(centers, corners, pix, k, scene, pose, row, on_row);
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -1153,21 +1242,23 @@ unsafe fn render_pass_avx2(
     k: Intrinsics,
     scene: &Scene,
     pose: &Isometry3<f64>,
-    emit: impl FnMut(usize, [f32; 3]),
+    row: &mut [[f32; 3]],
+    on_row: impl FnMut(usize, &[[f32; 3]]),
 ) {
-    render_pass_impl(centers, corners, pix, k, scene, pose, emit);
+    render_pass_impl::<true>(centers, corners, pix, k, scene, pose, row, on_row);
 }
 
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn render_pass_impl(
+fn render_pass_impl<const AVX2: bool>(
     centers: &[[f32; 3]],
     corners: &[[f32; 2]],
     pix: f32,
     k: Intrinsics,
     scene: &Scene,
     pose: &Isometry3<f64>,
-    mut emit: impl FnMut(usize, [f32; 3]),
+    row: &mut [[f32; 3]],
+    mut on_row: impl FnMut(usize, &[[f32; 3]]),
 ) {
     let (w, h) = (k.width as usize, k.height as usize);
     let r = pose.rotation.to_rotation_matrix();
@@ -1191,7 +1282,9 @@ fn render_pass_impl(
     /// Pixels per span: spans whose footprint on the table meets no shape
     /// take the table-only path.
     const SPAN: usize = 16;
-    let mut hits = [(0.0f32, 0.0f32, 0.0f32); SPAN];
+    let (mut xs, mut ys, mut fps) = ([0.0f32; SPAN], [0.0f32; SPAN], [0.0f32; SPAN]);
+    #[cfg(target_arch = "x86_64")]
+    let view = scene.table_view();
     for j in 0..h {
         for i0 in (0..w).step_by(SPAN) {
             let n = SPAN.min(w - i0);
@@ -1203,41 +1296,78 @@ fn render_pass_impl(
             };
             let mut fp_max = 0.0f32;
             let mut all_hit = true;
-            for (k, slot) in hits[..n].iter_mut().enumerate() {
+            for k in 0..n {
                 let c = centers[j * w + i0 + k];
                 match hit(c[0], c[1]) {
                     Some((x, y, s, dz)) => {
                         let len2 = c[0] * c[0] + c[1] * c[1] + 1.0;
                         let fp = s * pix * len2 / -dz;
-                        *slot = (x, y, fp);
-                        area.x0 = area.x0.min(x);
-                        area.x1 = area.x1.max(x);
-                        area.y0 = area.y0.min(y);
-                        area.y1 = area.y1.max(y);
-                        fp_max = fp_max.max(fp);
+                        (xs[k], ys[k], fps[k]) = (x, y, fp);
+                        // Plain compares: f32::min/max's NaN handling
+                        // cost a tenth of the frame here.
+                        if x < area.x0 {
+                            area.x0 = x;
+                        }
+                        if x > area.x1 {
+                            area.x1 = x;
+                        }
+                        if y < area.y0 {
+                            area.y0 = y;
+                        }
+                        if y > area.y1 {
+                            area.y1 = y;
+                        }
+                        if fp > fp_max {
+                            fp_max = fp;
+                        }
                     }
                     None => {
-                        *slot = (f32::NAN, f32::NAN, f32::NAN);
+                        (xs[k], ys[k], fps[k]) = (f32::NAN, f32::NAN, f32::NAN);
                         all_hit = false;
                     }
                 }
             }
             if all_hit && scene.only_table(&area, fp_max) {
-                for (k, &(x, y, fp)) in hits[..n].iter().enumerate() {
-                    emit(j * w + i0 + k, scene.sample_table(x, y, fp));
+                #[allow(unused_mut)]
+                let mut k0 = 0;
+                #[cfg(target_arch = "x86_64")]
+                if AVX2 {
+                    while k0 + 8 <= n {
+                        let g =
+                            |a: &[f32; SPAN]| -> [f32; 8] { std::array::from_fn(|q| a[k0 + q]) };
+                        let mut rgb = [[0.0f32; 3]; 8];
+                        // SAFETY: AVX2 is true only in the copy of this loop
+                        // that `render_pass` runs after detecting AVX2.
+                        let done = unsafe {
+                            super::simd::table8(&view, &g(&xs), &g(&ys), &g(&fps), &mut rgb)
+                        };
+                        for (q, c) in rgb.iter().enumerate() {
+                            let k = k0 + q;
+                            let c = if done {
+                                *c
+                            } else {
+                                scene.sample_table(xs[k], ys[k], fps[k])
+                            };
+                            row[i0 + k] = c;
+                        }
+                        k0 += 8;
+                    }
+                }
+                for k in k0..n {
+                    row[i0 + k] = scene.sample_table(xs[k], ys[k], fps[k]);
                 }
                 continue;
             }
-            for (k, &(x, y, fp)) in hits[..n].iter().enumerate() {
+            for k in 0..n {
+                let (x, y, fp) = (xs[k], ys[k], fps[k]);
                 let i = i0 + k;
-                let idx = j * w + i;
                 if x.is_nan() {
-                    emit(idx, background);
+                    row[i] = background;
                     continue;
                 }
                 let (rgb, near) = scene.sample(x, y, fp);
                 if near >= fp {
-                    emit(idx, rgb);
+                    row[i] = rgb;
                     continue;
                 }
                 // Near an edge: 4 × 4 supersampling with rays interpolated
@@ -1262,8 +1392,9 @@ fn render_pass_impl(
                         sum[2] += col[2];
                     }
                 }
-                emit(idx, scale3(sum, 1.0 / 16.0));
+                row[i] = scale3(sum, 1.0 / 16.0);
             }
         }
+        on_row(j, row);
     }
 }

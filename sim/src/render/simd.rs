@@ -1,0 +1,363 @@
+//! AVX2 version of the table-only pixel path, eight pixels at a time.
+//!
+//! Four in five pixels of a typical frame see only the table (no shape
+//! nearby), and there the scene is the table texture times the lighting.
+//! This kernel evaluates exactly the operations of the scalar
+//! `Scene::sample_table` — same IEEE operations in the same order, no fused
+//! multiply-adds — so its pixels are bit-identical to the scalar path (a
+//! unit test checks that). Lanes that the kernel does not cover (mixed mip
+//! levels or grain in one group, coordinates beyond `i32` texel range) are
+//! reported back and rendered by the scalar code.
+
+#![cfg(target_arch = "x86_64")]
+
+use std::arch::x86_64::*;
+
+use super::raster::{Finish, TableView};
+use super::texture::{Texture, hash64};
+
+/// `ffloor` of texel coordinates (x − 0.5) as floats and integer texel
+/// indices; coordinates must be within ±2²⁴ (checked by the caller).
+#[inline]
+#[target_feature(enable = "avx2")]
+fn floor_frac(x: __m256) -> (__m256i, __m256) {
+    // Same as texture::ffloor: truncate, then step down where that rounded up.
+    let xi = _mm256_cvttps_epi32(x);
+    let t = _mm256_cvtepi32_ps(xi);
+    let up = _mm256_cmp_ps(t, x, _CMP_GT_OQ);
+    let f = _mm256_sub_ps(t, _mm256_and_ps(up, _mm256_set1_ps(1.0)));
+    (_mm256_cvttps_epi32(f), _mm256_sub_ps(x, f))
+}
+
+/// Bilinear lookup of the first `N` channels, like `Texture::sample_wrap_n`.
+#[inline]
+#[target_feature(enable = "avx2")]
+unsafe fn sample_wrap<const N: usize>(tex: &Texture, x: __m256, y: __m256) -> [__m256; N] {
+    unsafe {
+        let half = _mm256_set1_ps(0.5);
+        let (ix, tx) = floor_frac(_mm256_sub_ps(x, half));
+        let (iy, ty) = floor_frac(_mm256_sub_ps(y, half));
+        let mw = _mm256_set1_epi32((tex.w - 1) as i32);
+        let mh = _mm256_set1_epi32((tex.h - 1) as i32);
+        let one_i = _mm256_set1_epi32(1);
+        let x0 = _mm256_and_si256(ix, mw);
+        let y0 = _mm256_and_si256(iy, mh);
+        let x1 = _mm256_and_si256(_mm256_add_epi32(x0, one_i), mw);
+        let y1 = _mm256_and_si256(_mm256_add_epi32(y0, one_i), mh);
+        let three = _mm256_set1_epi32(3);
+        let col = |x: __m256i| {
+            _mm256_or_si256(
+                _mm256_slli_epi32(_mm256_srli_epi32(x, 2), 4),
+                _mm256_and_si256(x, three),
+            )
+        };
+        let bw = _mm256_set1_epi32((tex.w >> 2) as i32);
+        let row = |y: __m256i| {
+            _mm256_or_si256(
+                _mm256_slli_epi32(_mm256_mullo_epi32(_mm256_srli_epi32(y, 2), bw), 4),
+                _mm256_slli_epi32(_mm256_and_si256(y, three), 2),
+            )
+        };
+        let (c0, c1, r0, r1) = (col(x0), col(x1), row(y0), row(y1));
+        let base = tex.data.as_ptr() as *const i32;
+        // Indices are in range: masked coordinates inside the texture.
+        let a = _mm256_i32gather_epi32::<4>(base, _mm256_add_epi32(r0, c0));
+        let b = _mm256_i32gather_epi32::<4>(base, _mm256_add_epi32(r0, c1));
+        let c = _mm256_i32gather_epi32::<4>(base, _mm256_add_epi32(r1, c0));
+        let d = _mm256_i32gather_epi32::<4>(base, _mm256_add_epi32(r1, c1));
+        let one = _mm256_set1_ps(1.0);
+        let (ux, uy) = (_mm256_sub_ps(one, tx), _mm256_sub_ps(one, ty));
+        let wa = _mm256_mul_ps(ux, uy);
+        let wb = _mm256_mul_ps(tx, uy);
+        let wc = _mm256_mul_ps(ux, ty);
+        let wd = _mm256_mul_ps(tx, ty);
+        let s = _mm256_set1_ps(1.0 / 255.0);
+        let byte = _mm256_set1_epi32(255);
+        let chan = |t: __m256i, k: i32| {
+            let v = match k {
+                0 => t,
+                1 => _mm256_srli_epi32(t, 8),
+                2 => _mm256_srli_epi32(t, 16),
+                _ => _mm256_srli_epi32(t, 24),
+            };
+            _mm256_cvtepi32_ps(_mm256_and_si256(v, byte))
+        };
+        std::array::from_fn(|k| {
+            let k = k as i32;
+            let v = _mm256_add_ps(
+                _mm256_add_ps(
+                    _mm256_add_ps(_mm256_mul_ps(chan(a, k), wa), _mm256_mul_ps(chan(b, k), wb)),
+                    _mm256_mul_ps(chan(c, k), wc),
+                ),
+                _mm256_mul_ps(chan(d, k), wd),
+            );
+            let v = _mm256_mul_ps(v, s);
+            _mm256_mul_ps(v, v)
+        })
+    }
+}
+
+#[inline]
+#[target_feature(enable = "avx2")]
+fn clamp01(x: __m256) -> __m256 {
+    // f32::clamp(0, 1) for non-NaN inputs.
+    _mm256_min_ps(_mm256_max_ps(x, _mm256_setzero_ps()), _mm256_set1_ps(1.0))
+}
+
+/// Linear RGB of the table (albedo × light) at eight table points, as the
+/// scalar `Scene::sample_table`. Returns false, writing nothing, where the
+/// group needs the scalar path.
+///
+/// # Safety
+/// The CPU must support AVX2.
+#[target_feature(enable = "avx2")]
+pub(crate) unsafe fn table8(
+    t: &TableView<'_>,
+    xs: &[f32; 8],
+    ys: &[f32; 8],
+    fps: &[f32; 8],
+    out: &mut [[f32; 3]; 8],
+) -> bool {
+    unsafe {
+        let x = _mm256_loadu_ps(xs.as_ptr());
+        let y = _mm256_loadu_ps(ys.as_ptr());
+        let fp = _mm256_loadu_ps(fps.as_ptr());
+        // Mip level, as Scene::table_albedo: one level for the whole group.
+        let texels = _mm256_mul_ps(fp, _mm256_set1_ps(t.texel_per_m));
+        let l0 = _mm256_movemask_ps(_mm256_or_ps(
+            _mm256_cmp_ps(texels, _mm256_set1_ps(1.5), _CMP_LT_OQ),
+            _mm256_cmp_ps(fp, _mm256_setzero_ps(), _CMP_EQ_OQ),
+        ));
+        let l1 = _mm256_movemask_ps(_mm256_cmp_ps(texels, _mm256_set1_ps(3.0), _CMP_LT_OQ));
+        let level = match (l0, l1) {
+            (0xFF, _) => 0,
+            (0, 0xFF) => 1,
+            (0, 0) => 2,
+            _ => return false,
+        };
+        let grain = _mm256_movemask_ps(_mm256_cmp_ps(fp, _mm256_set1_ps(0.0006), _CMP_LT_OQ));
+        if grain != 0 && grain != 0xFF {
+            return false;
+        }
+        let ks = t.texel_per_m / (1 << level) as f32;
+        let (c, s) = (_mm256_set1_ps(t.rot[0]), _mm256_set1_ps(t.rot[1]));
+        let u = _mm256_add_ps(_mm256_mul_ps(c, x), _mm256_mul_ps(s, y));
+        let v = _mm256_add_ps(
+            _mm256_mul_ps(_mm256_set1_ps(-t.rot[1]), x),
+            _mm256_mul_ps(c, y),
+        );
+        let ksv = _mm256_set1_ps(ks);
+        let tu = _mm256_mul_ps(_mm256_add_ps(u, _mm256_set1_ps(t.origin[0])), ksv);
+        let tv = _mm256_mul_ps(_mm256_add_ps(v, _mm256_set1_ps(t.origin[1])), ksv);
+        // Texel coordinates far outside i32 (rays at the horizon): scalar.
+        let lim = _mm256_set1_ps(1.6e7);
+        let abs = |a: __m256| _mm256_andnot_ps(_mm256_set1_ps(-0.0), a);
+        let far = _mm256_or_ps(
+            _mm256_cmp_ps(abs(tu), lim, _CMP_NLT_UQ),
+            _mm256_cmp_ps(abs(tv), lim, _CMP_NLT_UQ),
+        );
+        let gx = _mm256_mul_ps(x, _mm256_set1_ps(8000.0));
+        let gy = _mm256_mul_ps(y, _mm256_set1_ps(8000.0));
+        let far = if grain == 0xFF {
+            _mm256_or_ps(
+                far,
+                _mm256_or_ps(
+                    _mm256_cmp_ps(abs(gx), lim, _CMP_NLT_UQ),
+                    _mm256_cmp_ps(abs(gy), lim, _CMP_NLT_UQ),
+                ),
+            )
+        } else {
+            far
+        };
+        if _mm256_movemask_ps(far) != 0 {
+            return false;
+        }
+        let mut alb = sample_wrap::<3>(&t.table[level], tu, tv);
+        if grain == 0xFF {
+            let [d] = sample_wrap::<1>(t.detail, gx, gy);
+            let f = _mm256_add_ps(
+                _mm256_set1_ps(1.0),
+                _mm256_mul_ps(
+                    _mm256_set1_ps(t.detail_gain),
+                    _mm256_sub_ps(d, _mm256_set1_ps(0.5)),
+                ),
+            );
+            for a in &mut alb {
+                *a = _mm256_mul_ps(*a, f);
+            }
+        }
+        // Light, as Scene::light.
+        let mut dir = _mm256_set1_ps(t.directional);
+        if let Some(sh) = t.shadow {
+            let bb = &sh.bbox;
+            let inside = _mm256_and_ps(
+                _mm256_and_ps(
+                    _mm256_cmp_ps(x, _mm256_set1_ps(bb.x0 - 0.0), _CMP_GT_OQ),
+                    _mm256_cmp_ps(x, _mm256_set1_ps(bb.x1 + 0.0), _CMP_LT_OQ),
+                ),
+                _mm256_and_ps(
+                    _mm256_cmp_ps(y, _mm256_set1_ps(bb.y0 - 0.0), _CMP_GT_OQ),
+                    _mm256_cmp_ps(y, _mm256_set1_ps(bb.y1 + 0.0), _CMP_LT_OQ),
+                ),
+            );
+            if _mm256_movemask_ps(inside) != 0 {
+                let (bx, by) = (sh.b[0] - sh.a[0], sh.b[1] - sh.a[1]);
+                let qx = _mm256_sub_ps(x, _mm256_set1_ps(sh.a[0]));
+                let qy = _mm256_sub_ps(y, _mm256_set1_ps(sh.a[1]));
+                let (bxv, byv) = (_mm256_set1_ps(bx), _mm256_set1_ps(by));
+                let den = _mm256_set1_ps((bx * bx + by * by).max(1e-12));
+                let tt = clamp01(_mm256_div_ps(
+                    _mm256_add_ps(_mm256_mul_ps(qx, bxv), _mm256_mul_ps(qy, byv)),
+                    den,
+                ));
+                let dx = _mm256_sub_ps(qx, _mm256_mul_ps(tt, bxv));
+                let dy = _mm256_sub_ps(qy, _mm256_mul_ps(tt, byv));
+                let dist =
+                    _mm256_sqrt_ps(_mm256_add_ps(_mm256_mul_ps(dx, dx), _mm256_mul_ps(dy, dy)));
+                let sd = _mm256_sub_ps(dist, _mm256_set1_ps(sh.half_width));
+                // smoothstep(penumbra, −penumbra, sd)
+                let (e0, e1) = (sh.penumbra, -sh.penumbra);
+                let st = clamp01(_mm256_div_ps(
+                    _mm256_sub_ps(sd, _mm256_set1_ps(e0)),
+                    _mm256_set1_ps(e1 - e0),
+                ));
+                let ss = _mm256_mul_ps(
+                    _mm256_mul_ps(st, st),
+                    _mm256_sub_ps(_mm256_set1_ps(3.0), _mm256_mul_ps(_mm256_set1_ps(2.0), st)),
+                );
+                let shaded = _mm256_mul_ps(
+                    dir,
+                    _mm256_sub_ps(
+                        _mm256_set1_ps(1.0),
+                        _mm256_mul_ps(_mm256_set1_ps(sh.strength), ss),
+                    ),
+                );
+                dir = _mm256_blendv_ps(dir, shaded, inside);
+            }
+        }
+        let hx = _mm256_sub_ps(x, _mm256_set1_ps(t.hotspot[0]));
+        let hy = _mm256_sub_ps(y, _mm256_set1_ps(t.hotspot[1]));
+        let q = _mm256_add_ps(
+            _mm256_set1_ps(1.0),
+            _mm256_mul_ps(
+                _mm256_add_ps(_mm256_mul_ps(hx, hx), _mm256_mul_ps(hy, hy)),
+                _mm256_set1_ps(t.hotspot_inv_r2),
+            ),
+        );
+        let hot = _mm256_add_ps(
+            _mm256_set1_ps(1.0),
+            _mm256_div_ps(_mm256_set1_ps(t.hotspot_gain), _mm256_mul_ps(q, q)),
+        );
+        let e = _mm256_mul_ps(_mm256_add_ps(_mm256_set1_ps(t.ambient), dir), hot);
+        let mut lanes = [[0.0f32; 8]; 3];
+        for k in 0..3 {
+            let l = _mm256_mul_ps(_mm256_set1_ps(t.gain[k]), e);
+            _mm256_storeu_ps(lanes[k].as_mut_ptr(), _mm256_mul_ps(alb[k], l));
+        }
+        for (i, o) in out.iter_mut().enumerate() {
+            *o = [lanes[0][i], lanes[1][i], lanes[2][i]];
+        }
+        true
+    }
+}
+
+/// The sensor stage for eight consecutive pixels starting at image index
+/// `base`, as the scalar `Finish::pixel` (bit-identical).
+///
+/// # Safety
+/// The CPU must support AVX2; `rgb` and `r2` hold 8 entries, `out` 24 bytes.
+#[target_feature(enable = "avx2")]
+pub(crate) unsafe fn finish8(
+    f: &Finish<'_>,
+    base: usize,
+    rgb: &[[f32; 3]],
+    r2: &[f32],
+    out: &mut [u8],
+) {
+    assert!(rgb.len() >= 8 && r2.len() >= 8 && out.len() >= 24);
+    unsafe {
+        let mut lo = [0i32; 8];
+        let mut hi = [0i32; 8];
+        for q in 0..8 {
+            let h = hash64(f.noise_seed ^ (base + q) as u64);
+            lo[q] = h as u32 as i32;
+            hi[q] = (h >> 32) as u32 as i32;
+        }
+        let lo = _mm256_loadu_si256(lo.as_ptr() as *const __m256i);
+        let hi = _mm256_loadu_si256(hi.as_ptr() as *const __m256i);
+        let m16 = _mm256_set1_epi32(0xFFFF);
+        let k = _mm256_set1_ps(1.0 / 65536.0);
+        let field = |x: __m256i| _mm256_mul_ps(_mm256_cvtepi32_ps(x), k);
+        let u0 = field(_mm256_and_si256(lo, m16));
+        let u16 = field(_mm256_srli_epi32(lo, 16));
+        let u32 = field(_mm256_and_si256(hi, m16));
+        let u48 = field(_mm256_srli_epi32(hi, 16));
+        let one = _mm256_set1_ps(1.0);
+        let half = _mm256_set1_ps(0.5);
+        let common = _mm256_mul_ps(
+            _mm256_set1_ps(0.85),
+            _mm256_sub_ps(_mm256_add_ps(u0, u16), one),
+        );
+        let (cr, cb) = (_mm256_sub_ps(u32, half), _mm256_sub_ps(u48, half));
+        let tri = [
+            _mm256_add_ps(common, _mm256_mul_ps(half, cr)),
+            _mm256_sub_ps(
+                common,
+                _mm256_mul_ps(_mm256_set1_ps(0.25), _mm256_add_ps(cr, cb)),
+            ),
+            _mm256_add_ps(common, _mm256_mul_ps(half, cb)),
+        ];
+        let zero = _mm256_setzero_ps();
+        let v = _mm256_max_ps(
+            _mm256_sub_ps(
+                one,
+                _mm256_mul_ps(_mm256_set1_ps(f.vig), _mm256_loadu_ps(r2.as_ptr())),
+            ),
+            zero,
+        );
+        let mut ch = [[0.0f32; 8]; 3];
+        for (q, p) in rgb[..8].iter().enumerate() {
+            ch[0][q] = p[0];
+            ch[1][q] = p[1];
+            ch[2][q] = p[2];
+        }
+        let c = ch.map(|a| _mm256_loadu_ps(a.as_ptr()));
+        let lum = _mm256_mul_ps(
+            _mm256_add_ps(
+                _mm256_add_ps(
+                    _mm256_mul_ps(_mm256_set1_ps(0.3), c[0]),
+                    _mm256_mul_ps(_mm256_set1_ps(0.59), c[1]),
+                ),
+                _mm256_mul_ps(_mm256_set1_ps(0.11), c[2]),
+            ),
+            v,
+        );
+        let sigma = _mm256_mul_ps(
+            _mm256_add_ps(
+                _mm256_set1_ps(f.read_noise),
+                _mm256_mul_ps(
+                    _mm256_set1_ps(f.shot_noise),
+                    _mm256_sqrt_ps(_mm256_max_ps(lum, zero)),
+                ),
+            ),
+            _mm256_set1_ps(2.449),
+        );
+        let scale = _mm256_set1_ps((f.lut32.len() - 1) as f32);
+        let mut px = [[0i32; 8]; 3];
+        for k in 0..3 {
+            let s = _mm256_max_ps(_mm256_mul_ps(c[k], v), zero);
+            let val = _mm256_add_ps(s, _mm256_mul_ps(sigma, tri[k]));
+            // clamp(0, 1); max first so that NaN becomes 0, as `NaN as usize`.
+            let cl = _mm256_min_ps(_mm256_max_ps(val, zero), one);
+            let idx = _mm256_cvttps_epi32(_mm256_mul_ps(cl, scale));
+            // Indices lie in 0..=len-1 (cl in [0, 1]).
+            let g = _mm256_i32gather_epi32::<4>(f.lut32.as_ptr(), idx);
+            _mm256_storeu_si256(px[k].as_mut_ptr() as *mut __m256i, g);
+        }
+        for q in 0..8 {
+            out[3 * q] = px[0][q] as u8;
+            out[3 * q + 1] = px[1][q] as u8;
+            out[3 * q + 2] = px[2][q] as u8;
+        }
+    }
+}
