@@ -973,6 +973,9 @@ pub struct Renderer {
     pix: f32,
     /// Normalised squared radius of each pixel centre (vignetting).
     r2: Vec<f32>,
+    /// The centre rays' x and y again, contiguous (for SIMD loads).
+    rx: Vec<f32>,
+    ry: Vec<f32>,
     acc: Vec<[f32; 3]>,
     /// One row of linear RGB.
     row: Vec<[f32; 3]>,
@@ -1090,6 +1093,8 @@ impl Renderer {
                 corners.push([r.x as f32, r.y as f32]);
             }
         }
+        let rx = centers.iter().map(|c| c[0]).collect();
+        let ry = centers.iter().map(|c| c[1]).collect();
         let stretch = if distortion.is_zero() { 1.0 } else { 1.5 };
         let pix = (stretch / intrinsics.fx.min(intrinsics.fy)) as f32;
         Ok(Self {
@@ -1097,6 +1102,8 @@ impl Renderer {
             centers,
             corners,
             pix,
+            rx,
+            ry,
             r2: r2s,
             acc: vec![[0.0; 3]; w * h],
             row: vec![[0.0; 3]; w],
@@ -1153,18 +1160,29 @@ impl Renderer {
         };
         let w = k.width as usize;
         let (centers, corners, pix, r2) = (&self.centers, &self.corners, self.pix, &self.r2);
+        let rays = (&self.rx[..], &self.ry[..]);
         let row = &mut self.row;
         match opts.motion {
             None => {
-                render_pass(centers, corners, pix, k, scene, pose, row, |j, rgb| {
-                    let base = j * w;
-                    fin.row(
-                        base,
-                        rgb,
-                        &r2[base..base + w],
-                        &mut out[3 * base..3 * (base + w)],
-                    );
-                });
+                render_pass(
+                    rays,
+                    centers,
+                    corners,
+                    pix,
+                    k,
+                    scene,
+                    pose,
+                    row,
+                    |j, rgb| {
+                        let base = j * w;
+                        fin.row(
+                            base,
+                            rgb,
+                            &r2[base..base + w],
+                            &mut out[3 * base..3 * (base + w)],
+                        );
+                    },
+                );
             }
             Some(m) => {
                 const STEPS: usize = 8;
@@ -1179,7 +1197,7 @@ impl Renderer {
                         Vector3::new(t[3], t[4], t[5]) * tau,
                     );
                     let p = pose * delta;
-                    render_pass(centers, corners, pix, k, scene, &p, row, |j, rgb| {
+                    render_pass(rays, centers, corners, pix, k, scene, &p, row, |j, rgb| {
                         for (a, c) in acc[j * w..(j + 1) * w].iter_mut().zip(rgb) {
                             a[0] += c[0] * wt;
                             a[1] += c[1] * wt;
@@ -1214,6 +1232,7 @@ impl Renderer {
 /// so the pixels are bit-identical to the baseline x86-64 build.
 #[allow(clippy::too_many_arguments)]
 fn render_pass(
+    rays: (&[f32], &[f32]),
     centers: &[[f32; 3]],
     corners: &[[f32; 2]],
     pix: f32,
@@ -1226,16 +1245,17 @@ fn render_pass(
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU supports AVX2 (checked just above).
-        unsafe { render_pass_avx2(centers, corners, pix, k, scene, pose, row, on_row) };
+        unsafe { render_pass_avx2(rays, centers, corners, pix, k, scene, pose, row, on_row) };
         return;
     }
-    render_pass_impl::<false>(centers, corners, pix, k, scene, pose, row, on_row);
+    render_pass_impl::<false>(rays, centers, corners, pix, k, scene, pose, row, on_row);
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 #[allow(clippy::too_many_arguments)]
 unsafe fn render_pass_avx2(
+    rays: (&[f32], &[f32]),
     centers: &[[f32; 3]],
     corners: &[[f32; 2]],
     pix: f32,
@@ -1245,12 +1265,13 @@ unsafe fn render_pass_avx2(
     row: &mut [[f32; 3]],
     on_row: impl FnMut(usize, &[[f32; 3]]),
 ) {
-    render_pass_impl::<true>(centers, corners, pix, k, scene, pose, row, on_row);
+    render_pass_impl::<true>(rays, centers, corners, pix, k, scene, pose, row, on_row);
 }
 
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn render_pass_impl<const AVX2: bool>(
+    rays: (&[f32], &[f32]),
     centers: &[[f32; 3]],
     corners: &[[f32; 2]],
     pix: f32,
@@ -1261,6 +1282,8 @@ fn render_pass_impl<const AVX2: bool>(
     mut on_row: impl FnMut(usize, &[[f32; 3]]),
 ) {
     let (w, h) = (k.width as usize, k.height as usize);
+    #[cfg_attr(not(target_arch = "x86_64"), allow(unused_variables))]
+    let (rx, ry) = rays;
     let r = pose.rotation.to_rotation_matrix();
     let m = r.matrix();
     let rm: [[f32; 3]; 3] = std::array::from_fn(|i| std::array::from_fn(|j| m[(i, j)] as f32));
@@ -1285,6 +1308,12 @@ fn render_pass_impl<const AVX2: bool>(
     let (mut xs, mut ys, mut fps) = ([0.0f32; SPAN], [0.0f32; SPAN], [0.0f32; SPAN]);
     #[cfg(target_arch = "x86_64")]
     let view = scene.table_view();
+    #[cfg(target_arch = "x86_64")]
+    let hit_pose = super::simd::HitPose {
+        rm,
+        c: [cx, cy, cz],
+        pix,
+    };
     for j in 0..h {
         for i0 in (0..w).step_by(SPAN) {
             let n = SPAN.min(w - i0);
@@ -1296,7 +1325,34 @@ fn render_pass_impl<const AVX2: bool>(
             };
             let mut fp_max = 0.0f32;
             let mut all_hit = true;
-            for k in 0..n {
+            #[allow(unused_mut)]
+            let mut k_hit = 0;
+            #[cfg(target_arch = "x86_64")]
+            if AVX2 && cz > 0.0 {
+                while k_hit + 8 <= n {
+                    let b = j * w + i0 + k_hit;
+                    // SAFETY: AVX2 is true only in the copy of this loop that
+                    // `render_pass` runs after detecting AVX2; cz > 0.
+                    let (all, bb, fpm) = unsafe {
+                        super::simd::hit8(
+                            &hit_pose,
+                            &rx[b..b + 8],
+                            &ry[b..b + 8],
+                            &mut xs[k_hit..k_hit + 8],
+                            &mut ys[k_hit..k_hit + 8],
+                            &mut fps[k_hit..k_hit + 8],
+                        )
+                    };
+                    all_hit &= all;
+                    area.x0 = area.x0.min(bb[0]);
+                    area.y0 = area.y0.min(bb[1]);
+                    area.x1 = area.x1.max(bb[2]);
+                    area.y1 = area.y1.max(bb[3]);
+                    fp_max = fp_max.max(fpm);
+                    k_hit += 8;
+                }
+            }
+            for k in k_hit..n {
                 let c = centers[j * w + i0 + k];
                 match hit(c[0], c[1]) {
                     Some((x, y, s, dz)) => {

@@ -361,3 +361,86 @@ pub(crate) unsafe fn finish8(
         }
     }
 }
+
+/// Camera pose for [`hit8`]: rotation rows, centre, pixel footprint factor.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct HitPose {
+    pub rm: [[f32; 3]; 3],
+    pub c: [f32; 3],
+    pub pix: f32,
+}
+
+/// Table hits of eight pixel rays (x, y, 1), as the scalar `hit` closure of
+/// the pixel loop: table point and footprint per lane, NaN where the ray
+/// misses the table. Returns whether all eight hit, and the lanes' bounding
+/// box and largest footprint (over the lanes that hit).
+///
+/// # Safety
+/// The CPU must support AVX2; the slices hold at least 8 entries; the
+/// camera is above the table (`c[2] > 0`).
+#[target_feature(enable = "avx2")]
+pub(crate) unsafe fn hit8(
+    p: &HitPose,
+    rx: &[f32],
+    ry: &[f32],
+    xs: &mut [f32],
+    ys: &mut [f32],
+    fps: &mut [f32],
+) -> (bool, [f32; 4], f32) {
+    assert!(rx.len() >= 8 && ry.len() >= 8 && xs.len() >= 8 && ys.len() >= 8 && fps.len() >= 8);
+    unsafe {
+        let x = _mm256_loadu_ps(rx.as_ptr());
+        let y = _mm256_loadu_ps(ry.as_ptr());
+        let m = |r: usize| {
+            _mm256_add_ps(
+                _mm256_add_ps(
+                    _mm256_mul_ps(_mm256_set1_ps(p.rm[r][0]), x),
+                    _mm256_mul_ps(_mm256_set1_ps(p.rm[r][1]), y),
+                ),
+                _mm256_set1_ps(p.rm[r][2]),
+            )
+        };
+        let (dx, dy, dz) = (m(0), m(1), m(2));
+        // The scalar test is `dz >= -1e-6` → miss; NaN counts as a hit there.
+        let hitm = _mm256_cmp_ps(dz, _mm256_set1_ps(-1e-6), _CMP_NGE_UQ);
+        let s = _mm256_div_ps(_mm256_set1_ps(-p.c[2]), dz);
+        let hx = _mm256_add_ps(_mm256_set1_ps(p.c[0]), _mm256_mul_ps(s, dx));
+        let hy = _mm256_add_ps(_mm256_set1_ps(p.c[1]), _mm256_mul_ps(s, dy));
+        let len2 = _mm256_add_ps(
+            _mm256_add_ps(_mm256_mul_ps(x, x), _mm256_mul_ps(y, y)),
+            _mm256_set1_ps(1.0),
+        );
+        let neg_dz = _mm256_xor_ps(dz, _mm256_set1_ps(-0.0));
+        let fp = _mm256_div_ps(
+            _mm256_mul_ps(_mm256_mul_ps(s, _mm256_set1_ps(p.pix)), len2),
+            neg_dz,
+        );
+        let nan = _mm256_set1_ps(f32::NAN);
+        _mm256_storeu_ps(xs.as_mut_ptr(), _mm256_blendv_ps(nan, hx, hitm));
+        _mm256_storeu_ps(ys.as_mut_ptr(), _mm256_blendv_ps(nan, hy, hitm));
+        _mm256_storeu_ps(fps.as_mut_ptr(), _mm256_blendv_ps(nan, fp, hitm));
+        let all = _mm256_movemask_ps(hitm) == 0xFF;
+        let inf = _mm256_set1_ps(f32::INFINITY);
+        let ninf = _mm256_set1_ps(f32::NEG_INFINITY);
+        let lo_x = _mm256_blendv_ps(inf, hx, hitm);
+        let lo_y = _mm256_blendv_ps(inf, hy, hitm);
+        let hi_x = _mm256_blendv_ps(ninf, hx, hitm);
+        let hi_y = _mm256_blendv_ps(ninf, hy, hitm);
+        let hi_f = _mm256_blendv_ps(_mm256_setzero_ps(), fp, hitm);
+        let hmin = |v: __m256| {
+            let h = _mm_min_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps(v, 1));
+            let h = _mm_min_ps(h, _mm_movehl_ps(h, h));
+            _mm_cvtss_f32(_mm_min_ss(h, _mm_shuffle_ps(h, h, 1)))
+        };
+        let hmax = |v: __m256| {
+            let h = _mm_max_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps(v, 1));
+            let h = _mm_max_ps(h, _mm_movehl_ps(h, h));
+            _mm_cvtss_f32(_mm_max_ss(h, _mm_shuffle_ps(h, h, 1)))
+        };
+        (
+            all,
+            [hmin(lo_x), hmin(lo_y), hmax(hi_x), hmax(hi_y)],
+            hmax(hi_f),
+        )
+    }
+}
