@@ -912,6 +912,49 @@ impl Scene {
         }
     }
 
+    /// The tea bag for the SIMD bag-interior kernel, if the target is one.
+    #[cfg(target_arch = "x86_64")]
+    fn bag_view(&self) -> Option<super::simd::BagView<'_>> {
+        match &self.target {
+            TargetGeom::Bag(b) => Some(super::simd::BagView {
+                frame: [b.frame.cx, b.frame.cy, b.frame.c, b.frame.s],
+                hl: b.hl,
+                hw: b.hw,
+                r: b.r,
+                tex: &b.tex,
+                texel_per_m: b.texel_per_m,
+                ao_shift: b.ao_shift,
+                bbox: [b.bbox.x0, b.bbox.y0, b.bbox.x1, b.bbox.y1],
+            }),
+            TargetGeom::Tags(_) => None,
+        }
+    }
+
+    /// Whether, around the tea bag, only the bag itself and its contact
+    /// shadow can matter in `area`: no string, tag or distractor under the
+    /// target within reach.
+    #[cfg(target_arch = "x86_64")]
+    fn only_bag(&self, area: &Bbox, fp: f32) -> bool {
+        let TargetGeom::Bag(b) = &self.target else {
+            return false;
+        };
+        let tag = b
+            .tag
+            .as_ref()
+            .is_some_and(|(t, _)| area.overlaps(&t.bbox, fp));
+        !tag && !area.overlaps(&b.cord_bbox, fp)
+            && !self
+                .below
+                .iter()
+                .any(|o| area.overlaps(&o.bbox, fp + AO_REACH))
+    }
+
+    /// Whether no shape lying above the target comes within `fp` of `area`.
+    #[cfg(target_arch = "x86_64")]
+    fn nothing_above(&self, area: &Bbox, fp: f32) -> bool {
+        !self.above.iter().any(|o| area.overlaps(&o.bbox, fp))
+    }
+
     /// [`Scene::sample`] where [`Scene::only_table`] holds.
     #[inline(always)]
     fn sample_table(&self, x: f32, y: f32, fp: f32) -> [f32; 3] {
@@ -1304,10 +1347,12 @@ fn render_pass_impl<const AVX2: bool>(
     const SUB: [f32; 4] = [0.125, 0.375, 0.625, 0.875];
     /// Pixels per span: spans whose footprint on the table meets no shape
     /// take the table-only path.
-    const SPAN: usize = 16;
+    const SPAN: usize = 8;
     let (mut xs, mut ys, mut fps) = ([0.0f32; SPAN], [0.0f32; SPAN], [0.0f32; SPAN]);
     #[cfg(target_arch = "x86_64")]
     let view = scene.table_view();
+    #[cfg(target_arch = "x86_64")]
+    let bag_view = scene.bag_view();
     #[cfg(target_arch = "x86_64")]
     let hit_pose = super::simd::HitPose {
         rm,
@@ -1413,6 +1458,33 @@ fn render_pass_impl<const AVX2: bool>(
                     row[i0 + k] = scene.sample_table(xs[k], ys[k], fps[k]);
                 }
                 continue;
+            }
+            // Deep inside the tea bag, nothing on top: the bag kernel.
+            #[cfg(target_arch = "x86_64")]
+            if AVX2
+                && n == 8
+                && all_hit
+                && let Some(bv) = &bag_view
+                && scene.nothing_above(&area, fp_max)
+            {
+                let g = |a: &[f32; SPAN]| -> [f32; 8] { std::array::from_fn(|q| a[q]) };
+                let mut rgb = [[0.0f32; 3]; 8];
+                // SAFETY: AVX2 is true only in the copy of this loop that
+                // `render_pass` runs after detecting AVX2.
+                if unsafe {
+                    super::simd::bag8(
+                        &view,
+                        bv,
+                        scene.only_bag(&area, fp_max),
+                        &g(&xs),
+                        &g(&ys),
+                        &g(&fps),
+                        &mut rgb,
+                    )
+                } {
+                    row[i0..i0 + 8].copy_from_slice(&rgb);
+                    continue;
+                }
             }
             for k in 0..n {
                 let (x, y, fp) = (xs[k], ys[k], fps[k]);

@@ -44,6 +44,25 @@ unsafe fn sample_wrap<const N: usize>(tex: &Texture, x: __m256, y: __m256) -> [_
         let y0 = _mm256_and_si256(iy, mh);
         let x1 = _mm256_and_si256(_mm256_add_epi32(x0, one_i), mw);
         let y1 = _mm256_and_si256(_mm256_add_epi32(y0, one_i), mh);
+        gather_blend::<N>(tex, x0, y0, x1, y1, tx, ty)
+    }
+}
+
+/// Gather the four texels around each lane and blend their first `N`
+/// channels, as `Texture::blend_n`.
+#[inline]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn gather_blend<const N: usize>(
+    tex: &Texture,
+    x0: __m256i,
+    y0: __m256i,
+    x1: __m256i,
+    y1: __m256i,
+    tx: __m256,
+    ty: __m256,
+) -> [__m256; N] {
+    unsafe {
         let three = _mm256_set1_epi32(3);
         let col = |x: __m256i| {
             _mm256_or_si256(
@@ -104,24 +123,17 @@ fn clamp01(x: __m256) -> __m256 {
     _mm256_min_ps(_mm256_max_ps(x, _mm256_setzero_ps()), _mm256_set1_ps(1.0))
 }
 
-/// Linear RGB of the table (albedo × light) at eight table points, as the
-/// scalar `Scene::sample_table`. Returns false, writing nothing, where the
-/// group needs the scalar path.
-///
-/// # Safety
-/// The CPU must support AVX2.
+/// Table albedo at eight table points, as `Scene::table_albedo`; `None`
+/// where the group needs the scalar path.
+#[inline]
 #[target_feature(enable = "avx2")]
-pub(crate) unsafe fn table8(
+unsafe fn table_albedo8(
     t: &TableView<'_>,
-    xs: &[f32; 8],
-    ys: &[f32; 8],
-    fps: &[f32; 8],
-    out: &mut [[f32; 3]; 8],
-) -> bool {
+    x: __m256,
+    y: __m256,
+    fp: __m256,
+) -> Option<[__m256; 3]> {
     unsafe {
-        let x = _mm256_loadu_ps(xs.as_ptr());
-        let y = _mm256_loadu_ps(ys.as_ptr());
-        let fp = _mm256_loadu_ps(fps.as_ptr());
         // Mip level, as Scene::table_albedo: one level for the whole group.
         let texels = _mm256_mul_ps(fp, _mm256_set1_ps(t.texel_per_m));
         let l0 = _mm256_movemask_ps(_mm256_or_ps(
@@ -133,11 +145,11 @@ pub(crate) unsafe fn table8(
             (0xFF, _) => 0,
             (0, 0xFF) => 1,
             (0, 0) => 2,
-            _ => return false,
+            _ => return None,
         };
         let grain = _mm256_movemask_ps(_mm256_cmp_ps(fp, _mm256_set1_ps(0.0006), _CMP_LT_OQ));
         if grain != 0 && grain != 0xFF {
-            return false;
+            return None;
         }
         let ks = t.texel_per_m / (1 << level) as f32;
         let (c, s) = (_mm256_set1_ps(t.rot[0]), _mm256_set1_ps(t.rot[1]));
@@ -170,7 +182,7 @@ pub(crate) unsafe fn table8(
             far
         };
         if _mm256_movemask_ps(far) != 0 {
-            return false;
+            return None;
         }
         let mut alb = sample_wrap::<3>(&t.table[level], tu, tv);
         if grain == 0xFF {
@@ -186,77 +198,293 @@ pub(crate) unsafe fn table8(
                 *a = _mm256_mul_ps(*a, f);
             }
         }
-        // Light, as Scene::light.
-        let mut dir = _mm256_set1_ps(t.directional);
-        if let Some(sh) = t.shadow {
-            let bb = &sh.bbox;
-            let inside = _mm256_and_ps(
-                _mm256_and_ps(
-                    _mm256_cmp_ps(x, _mm256_set1_ps(bb.x0 - 0.0), _CMP_GT_OQ),
-                    _mm256_cmp_ps(x, _mm256_set1_ps(bb.x1 + 0.0), _CMP_LT_OQ),
-                ),
-                _mm256_and_ps(
-                    _mm256_cmp_ps(y, _mm256_set1_ps(bb.y0 - 0.0), _CMP_GT_OQ),
-                    _mm256_cmp_ps(y, _mm256_set1_ps(bb.y1 + 0.0), _CMP_LT_OQ),
-                ),
-            );
-            if _mm256_movemask_ps(inside) != 0 {
-                let (bx, by) = (sh.b[0] - sh.a[0], sh.b[1] - sh.a[1]);
-                let qx = _mm256_sub_ps(x, _mm256_set1_ps(sh.a[0]));
-                let qy = _mm256_sub_ps(y, _mm256_set1_ps(sh.a[1]));
-                let (bxv, byv) = (_mm256_set1_ps(bx), _mm256_set1_ps(by));
-                let den = _mm256_set1_ps((bx * bx + by * by).max(1e-12));
-                let tt = clamp01(_mm256_div_ps(
-                    _mm256_add_ps(_mm256_mul_ps(qx, bxv), _mm256_mul_ps(qy, byv)),
-                    den,
-                ));
-                let dx = _mm256_sub_ps(qx, _mm256_mul_ps(tt, bxv));
-                let dy = _mm256_sub_ps(qy, _mm256_mul_ps(tt, byv));
-                let dist =
-                    _mm256_sqrt_ps(_mm256_add_ps(_mm256_mul_ps(dx, dx), _mm256_mul_ps(dy, dy)));
-                let sd = _mm256_sub_ps(dist, _mm256_set1_ps(sh.half_width));
-                // smoothstep(penumbra, −penumbra, sd)
-                let (e0, e1) = (sh.penumbra, -sh.penumbra);
-                let st = clamp01(_mm256_div_ps(
-                    _mm256_sub_ps(sd, _mm256_set1_ps(e0)),
-                    _mm256_set1_ps(e1 - e0),
-                ));
-                let ss = _mm256_mul_ps(
-                    _mm256_mul_ps(st, st),
-                    _mm256_sub_ps(_mm256_set1_ps(3.0), _mm256_mul_ps(_mm256_set1_ps(2.0), st)),
-                );
-                let shaded = _mm256_mul_ps(
-                    dir,
-                    _mm256_sub_ps(
-                        _mm256_set1_ps(1.0),
-                        _mm256_mul_ps(_mm256_set1_ps(sh.strength), ss),
-                    ),
-                );
-                dir = _mm256_blendv_ps(dir, shaded, inside);
-            }
-        }
-        let hx = _mm256_sub_ps(x, _mm256_set1_ps(t.hotspot[0]));
-        let hy = _mm256_sub_ps(y, _mm256_set1_ps(t.hotspot[1]));
-        let q = _mm256_add_ps(
-            _mm256_set1_ps(1.0),
-            _mm256_mul_ps(
-                _mm256_add_ps(_mm256_mul_ps(hx, hx), _mm256_mul_ps(hy, hy)),
-                _mm256_set1_ps(t.hotspot_inv_r2),
+        Some(alb)
+    }
+}
+
+/// Irradiance × exposure at eight table points, as `Scene::light` before
+/// the per-channel gain.
+#[inline]
+#[target_feature(enable = "avx2")]
+fn light8(t: &TableView<'_>, x: __m256, y: __m256) -> __m256 {
+    // Light, as Scene::light.
+    let mut dir = _mm256_set1_ps(t.directional);
+    if let Some(sh) = t.shadow {
+        let bb = &sh.bbox;
+        let inside = _mm256_and_ps(
+            _mm256_and_ps(
+                _mm256_cmp_ps(x, _mm256_set1_ps(bb.x0 - 0.0), _CMP_GT_OQ),
+                _mm256_cmp_ps(x, _mm256_set1_ps(bb.x1 + 0.0), _CMP_LT_OQ),
+            ),
+            _mm256_and_ps(
+                _mm256_cmp_ps(y, _mm256_set1_ps(bb.y0 - 0.0), _CMP_GT_OQ),
+                _mm256_cmp_ps(y, _mm256_set1_ps(bb.y1 + 0.0), _CMP_LT_OQ),
             ),
         );
-        let hot = _mm256_add_ps(
-            _mm256_set1_ps(1.0),
-            _mm256_div_ps(_mm256_set1_ps(t.hotspot_gain), _mm256_mul_ps(q, q)),
+        if _mm256_movemask_ps(inside) != 0 {
+            let (bx, by) = (sh.b[0] - sh.a[0], sh.b[1] - sh.a[1]);
+            let qx = _mm256_sub_ps(x, _mm256_set1_ps(sh.a[0]));
+            let qy = _mm256_sub_ps(y, _mm256_set1_ps(sh.a[1]));
+            let (bxv, byv) = (_mm256_set1_ps(bx), _mm256_set1_ps(by));
+            let den = _mm256_set1_ps((bx * bx + by * by).max(1e-12));
+            let tt = clamp01(_mm256_div_ps(
+                _mm256_add_ps(_mm256_mul_ps(qx, bxv), _mm256_mul_ps(qy, byv)),
+                den,
+            ));
+            let dx = _mm256_sub_ps(qx, _mm256_mul_ps(tt, bxv));
+            let dy = _mm256_sub_ps(qy, _mm256_mul_ps(tt, byv));
+            let dist = _mm256_sqrt_ps(_mm256_add_ps(_mm256_mul_ps(dx, dx), _mm256_mul_ps(dy, dy)));
+            let sd = _mm256_sub_ps(dist, _mm256_set1_ps(sh.half_width));
+            // smoothstep(penumbra, −penumbra, sd)
+            let (e0, e1) = (sh.penumbra, -sh.penumbra);
+            let st = clamp01(_mm256_div_ps(
+                _mm256_sub_ps(sd, _mm256_set1_ps(e0)),
+                _mm256_set1_ps(e1 - e0),
+            ));
+            let ss = _mm256_mul_ps(
+                _mm256_mul_ps(st, st),
+                _mm256_sub_ps(_mm256_set1_ps(3.0), _mm256_mul_ps(_mm256_set1_ps(2.0), st)),
+            );
+            let shaded = _mm256_mul_ps(
+                dir,
+                _mm256_sub_ps(
+                    _mm256_set1_ps(1.0),
+                    _mm256_mul_ps(_mm256_set1_ps(sh.strength), ss),
+                ),
+            );
+            dir = _mm256_blendv_ps(dir, shaded, inside);
+        }
+    }
+    let hx = _mm256_sub_ps(x, _mm256_set1_ps(t.hotspot[0]));
+    let hy = _mm256_sub_ps(y, _mm256_set1_ps(t.hotspot[1]));
+    let q = _mm256_add_ps(
+        _mm256_set1_ps(1.0),
+        _mm256_mul_ps(
+            _mm256_add_ps(_mm256_mul_ps(hx, hx), _mm256_mul_ps(hy, hy)),
+            _mm256_set1_ps(t.hotspot_inv_r2),
+        ),
+    );
+    let hot = _mm256_add_ps(
+        _mm256_set1_ps(1.0),
+        _mm256_div_ps(_mm256_set1_ps(t.hotspot_gain), _mm256_mul_ps(q, q)),
+    );
+    let e = _mm256_mul_ps(_mm256_add_ps(_mm256_set1_ps(t.ambient), dir), hot);
+    e
+}
+
+/// `alb × gain × e` per channel, stored to eight RGB triples.
+#[inline]
+#[target_feature(enable = "avx2")]
+fn store_lit(t: &TableView<'_>, alb: [__m256; 3], e: __m256, out: &mut [[f32; 3]; 8]) {
+    let mut lanes = [[0.0f32; 8]; 3];
+    for k in 0..3 {
+        let l = _mm256_mul_ps(_mm256_set1_ps(t.gain[k]), e);
+        // SAFETY: each lane array holds 8 floats.
+        unsafe { _mm256_storeu_ps(lanes[k].as_mut_ptr(), _mm256_mul_ps(alb[k], l)) };
+    }
+    for (i, o) in out.iter_mut().enumerate() {
+        *o = [lanes[0][i], lanes[1][i], lanes[2][i]];
+    }
+}
+
+/// Linear RGB of the table (albedo × light) at eight table points, as the
+/// scalar `Scene::sample_table`. Returns false, writing nothing, where the
+/// group needs the scalar path.
+///
+/// # Safety
+/// The CPU must support AVX2.
+#[target_feature(enable = "avx2")]
+pub(crate) unsafe fn table8(
+    t: &TableView<'_>,
+    xs: &[f32; 8],
+    ys: &[f32; 8],
+    fps: &[f32; 8],
+    out: &mut [[f32; 3]; 8],
+) -> bool {
+    unsafe {
+        let x = _mm256_loadu_ps(xs.as_ptr());
+        let y = _mm256_loadu_ps(ys.as_ptr());
+        let fp = _mm256_loadu_ps(fps.as_ptr());
+        let Some(alb) = table_albedo8(t, x, y, fp) else {
+            return false;
+        };
+        store_lit(t, alb, light8(t, x, y), out);
+        true
+    }
+}
+
+/// What the bag-interior kernel reads of the tea bag.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct BagView<'a> {
+    /// Centre x, y and cos, sin of the yaw (world → bag frame).
+    pub frame: [f32; 4],
+    pub hl: f32,
+    pub hw: f32,
+    pub r: f32,
+    pub tex: &'a Texture,
+    pub texel_per_m: f32,
+    /// Contact-shadow offset in the bag frame.
+    pub ao_shift: [f32; 2],
+    /// The bag's box (x0, y0, x1, y1): contact shadow only inside it.
+    pub bbox: [f32; 4],
+}
+
+/// Bilinear lookup of all four channels with clamping, as
+/// `Texture::sample_clamp`.
+#[inline]
+#[target_feature(enable = "avx2")]
+unsafe fn sample_clamp4(tex: &Texture, x: __m256, y: __m256) -> [__m256; 4] {
+    unsafe {
+        let half = _mm256_set1_ps(0.5);
+        let zero = _mm256_setzero_ps();
+        let xm = _mm256_set1_ps((tex.w - 1) as f32);
+        let ym = _mm256_set1_ps((tex.h - 1) as f32);
+        // f32::clamp(0, max) for non-NaN input.
+        let x = _mm256_min_ps(_mm256_max_ps(_mm256_sub_ps(x, half), zero), xm);
+        let y = _mm256_min_ps(_mm256_max_ps(_mm256_sub_ps(y, half), zero), ym);
+        let (x0, tx) = floor_frac(x);
+        let (y0, ty) = floor_frac(y);
+        let one_i = _mm256_set1_epi32(1);
+        let x1 = _mm256_min_epi32(
+            _mm256_add_epi32(x0, one_i),
+            _mm256_set1_epi32((tex.w - 1) as i32),
         );
-        let e = _mm256_mul_ps(_mm256_add_ps(_mm256_set1_ps(t.ambient), dir), hot);
-        let mut lanes = [[0.0f32; 8]; 3];
-        for k in 0..3 {
-            let l = _mm256_mul_ps(_mm256_set1_ps(t.gain[k]), e);
-            _mm256_storeu_ps(lanes[k].as_mut_ptr(), _mm256_mul_ps(alb[k], l));
+        let y1 = _mm256_min_epi32(
+            _mm256_add_epi32(y0, one_i),
+            _mm256_set1_epi32((tex.h - 1) as i32),
+        );
+        gather_blend::<4>(tex, x0, y0, x1, y1, tx, ty)
+    }
+}
+
+/// Linear RGB at eight points farther than a footprint from the tea bag's
+/// outline, all inside or all outside it, with no shape above the bag near
+/// them: as the scalar `Scene::sample` there — bag paper over the table, or
+/// the table in the bag's contact shadow, times the light. Outside lanes
+/// are only taken with `ring_ok` (the caller found no string, tag or
+/// distractor near the group). Returns false where the group needs the
+/// scalar path.
+///
+/// # Safety
+/// The CPU must support AVX2.
+#[target_feature(enable = "avx2")]
+pub(crate) unsafe fn bag8(
+    t: &TableView<'_>,
+    b: &BagView<'_>,
+    ring_ok: bool,
+    xs: &[f32; 8],
+    ys: &[f32; 8],
+    fps: &[f32; 8],
+    out: &mut [[f32; 3]; 8],
+) -> bool {
+    unsafe {
+        let x = _mm256_loadu_ps(xs.as_ptr());
+        let y = _mm256_loadu_ps(ys.as_ptr());
+        let fp = _mm256_loadu_ps(fps.as_ptr());
+        let [fcx, fcy, fc, fs] = b.frame.map(|v| _mm256_set1_ps(v));
+        let (dx, dy) = (_mm256_sub_ps(x, fcx), _mm256_sub_ps(y, fcy));
+        let lx = _mm256_add_ps(_mm256_mul_ps(fc, dx), _mm256_mul_ps(fs, dy));
+        let ly = _mm256_add_ps(
+            _mm256_mul_ps(_mm256_set1_ps(-b.frame[3]), dx),
+            _mm256_mul_ps(fc, dy),
+        );
+        // sd_round_rect(lx, ly, hl, hw, r)
+        let abs = |a: __m256| _mm256_andnot_ps(_mm256_set1_ps(-0.0), a);
+        let zero = _mm256_setzero_ps();
+        let qx = _mm256_sub_ps(abs(lx), _mm256_set1_ps(b.hl - b.r));
+        let qy = _mm256_sub_ps(abs(ly), _mm256_set1_ps(b.hw - b.r));
+        let (ox, oy) = (_mm256_max_ps(qx, zero), _mm256_max_ps(qy, zero));
+        let sd = _mm256_sub_ps(
+            _mm256_add_ps(
+                _mm256_sqrt_ps(_mm256_add_ps(_mm256_mul_ps(ox, ox), _mm256_mul_ps(oy, oy))),
+                _mm256_min_ps(_mm256_max_ps(qx, qy), zero),
+            ),
+            _mm256_set1_ps(b.r),
+        );
+        // Inside (sd < 0) and no edge within the footprint (|sd| >= fp).
+        let deep = _mm256_and_ps(
+            _mm256_cmp_ps(sd, zero, _CMP_LT_OQ),
+            _mm256_cmp_ps(abs(sd), fp, _CMP_GE_OQ),
+        );
+        if _mm256_movemask_ps(deep) != 0xFF {
+            if !ring_ok {
+                return false;
+            }
+            let clear = _mm256_cmp_ps(sd, fp, _CMP_GE_OQ);
+            if _mm256_movemask_ps(clear) != 0xFF {
+                return false;
+            }
+            let Some(tab) = table_albedo8(t, x, y, fp) else {
+                return false;
+            };
+            // Contact shadow where the bag's box (widened by fp) holds the point.
+            let inbox = _mm256_and_ps(
+                _mm256_and_ps(
+                    _mm256_cmp_ps(x, _mm256_sub_ps(_mm256_set1_ps(b.bbox[0]), fp), _CMP_GT_OQ),
+                    _mm256_cmp_ps(x, _mm256_add_ps(_mm256_set1_ps(b.bbox[2]), fp), _CMP_LT_OQ),
+                ),
+                _mm256_and_ps(
+                    _mm256_cmp_ps(y, _mm256_sub_ps(_mm256_set1_ps(b.bbox[1]), fp), _CMP_GT_OQ),
+                    _mm256_cmp_ps(y, _mm256_add_ps(_mm256_set1_ps(b.bbox[3]), fp), _CMP_LT_OQ),
+                ),
+            );
+            let sx = _mm256_sub_ps(lx, _mm256_set1_ps(b.ao_shift[0]));
+            let sy = _mm256_sub_ps(ly, _mm256_set1_ps(b.ao_shift[1]));
+            let qx = _mm256_sub_ps(abs(sx), _mm256_set1_ps(b.hl - b.r));
+            let qy = _mm256_sub_ps(abs(sy), _mm256_set1_ps(b.hw - b.r));
+            let (ox, oy) = (_mm256_max_ps(qx, zero), _mm256_max_ps(qy, zero));
+            let sds = _mm256_sub_ps(
+                _mm256_add_ps(
+                    _mm256_sqrt_ps(_mm256_add_ps(_mm256_mul_ps(ox, ox), _mm256_mul_ps(oy, oy))),
+                    _mm256_min_ps(_mm256_max_ps(qx, qy), zero),
+                ),
+                _mm256_set1_ps(b.r),
+            );
+            let one = _mm256_set1_ps(1.0);
+            // soft_exp_neg(sds.max(0) / 0.0012)
+            let xe = _mm256_div_ps(_mm256_max_ps(sds, zero), _mm256_set1_ps(0.0012));
+            let q = _mm256_add_ps(
+                one,
+                _mm256_mul_ps(_mm256_set1_ps(0.25), _mm256_max_ps(xe, zero)),
+            );
+            let q2 = _mm256_mul_ps(q, q);
+            let soft = _mm256_div_ps(one, _mm256_mul_ps(q2, q2));
+            // smoothstep(0, 0.0006, sd)
+            let st = clamp01(_mm256_div_ps(
+                _mm256_sub_ps(sd, zero),
+                _mm256_set1_ps(0.0006f32 - 0.0),
+            ));
+            let ss = _mm256_mul_ps(
+                _mm256_mul_ps(st, st),
+                _mm256_sub_ps(_mm256_set1_ps(3.0), _mm256_mul_ps(_mm256_set1_ps(2.0), st)),
+            );
+            let half = _mm256_set1_ps(0.5);
+            let ao = _mm256_sub_ps(
+                one,
+                _mm256_mul_ps(
+                    _mm256_mul_ps(_mm256_set1_ps(0.45), soft),
+                    _mm256_add_ps(half, _mm256_mul_ps(half, ss)),
+                ),
+            );
+            let ao = _mm256_blendv_ps(one, ao, inbox);
+            let col = tab.map(|c| _mm256_mul_ps(c, ao));
+            store_lit(t, col, light8(t, x, y), out);
+            return true;
         }
-        for (i, o) in out.iter_mut().enumerate() {
-            *o = [lanes[0][i], lanes[1][i], lanes[2][i]];
-        }
+        let k = _mm256_set1_ps(b.texel_per_m);
+        let u = _mm256_mul_ps(_mm256_add_ps(lx, _mm256_set1_ps(b.hl)), k);
+        let v = _mm256_mul_ps(_mm256_sub_ps(_mm256_set1_ps(b.hw), ly), k);
+        let bag = sample_clamp4(b.tex, u, v);
+        let Some(tab) = table_albedo8(t, x, y, fp) else {
+            return false;
+        };
+        let one = _mm256_set1_ps(1.0);
+        let tr = bag[3];
+        let otr = _mm256_sub_ps(one, tr);
+        let col = std::array::from_fn(|c| {
+            _mm256_add_ps(_mm256_mul_ps(bag[c], otr), _mm256_mul_ps(tab[c], tr))
+        });
+        store_lit(t, col, light8(t, x, y), out);
         true
     }
 }
