@@ -92,27 +92,32 @@ unsafe fn gather_blend<const N: usize>(
         let wd = _mm256_mul_ps(tx, ty);
         let s = _mm256_set1_ps(1.0 / 255.0);
         let byte = _mm256_set1_epi32(255);
-        let chan = |t: __m256i, k: i32| {
-            let v = match k {
-                0 => t,
-                1 => _mm256_srli_epi32(t, 8),
-                2 => _mm256_srli_epi32(t, 16),
-                _ => _mm256_srli_epi32(t, 24),
+        // Channel k of the texels as floats (a variable shift: no closure
+        // left un-inlined in the hot loop).
+        macro_rules! chan {
+            ($t:expr, $k:expr) => {
+                _mm256_cvtepi32_ps(_mm256_and_si256(
+                    _mm256_srl_epi32($t, _mm_cvtsi32_si128((8 * $k) as i32)),
+                    byte,
+                ))
             };
-            _mm256_cvtepi32_ps(_mm256_and_si256(v, byte))
-        };
-        std::array::from_fn(|k| {
-            let k = k as i32;
+        }
+        let mut out = [_mm256_setzero_ps(); N];
+        for (k, o) in out.iter_mut().enumerate() {
             let v = _mm256_add_ps(
                 _mm256_add_ps(
-                    _mm256_add_ps(_mm256_mul_ps(chan(a, k), wa), _mm256_mul_ps(chan(b, k), wb)),
-                    _mm256_mul_ps(chan(c, k), wc),
+                    _mm256_add_ps(
+                        _mm256_mul_ps(chan!(a, k), wa),
+                        _mm256_mul_ps(chan!(b, k), wb),
+                    ),
+                    _mm256_mul_ps(chan!(c, k), wc),
                 ),
-                _mm256_mul_ps(chan(d, k), wd),
+                _mm256_mul_ps(chan!(d, k), wd),
             );
             let v = _mm256_mul_ps(v, s);
-            _mm256_mul_ps(v, v)
-        })
+            *o = _mm256_mul_ps(v, v);
+        }
+        out
     }
 }
 
