@@ -14,7 +14,7 @@
 use std::arch::x86_64::*;
 
 use super::raster::{Finish, TableView};
-use super::texture::{Texture, hash64};
+use super::texture::Texture;
 
 /// `ffloor` of texel coordinates (x − 0.5) as floats and integer texel
 /// indices; coordinates must be within ±2²⁴ (checked by the caller).
@@ -509,15 +509,23 @@ pub(crate) unsafe fn finish8(
 ) {
     assert!(rgb.len() >= 8 && r2.len() >= 8 && out.len() >= 24);
     unsafe {
-        let mut lo = [0i32; 8];
-        let mut hi = [0i32; 8];
-        for q in 0..8 {
-            let h = hash64(f.noise_seed ^ (base + q) as u64);
-            lo[q] = h as u32 as i32;
-            hi[q] = (h >> 32) as u32 as i32;
-        }
-        let lo = _mm256_loadu_si256(lo.as_ptr() as *const __m256i);
-        let hi = _mm256_loadu_si256(hi.as_ptr() as *const __m256i);
+        // hash64(seed ^ index) for the eight pixels, two vectors of four
+        // 64-bit lanes, then split into low and high 32-bit halves.
+        let seed = _mm256_set1_epi64x(f.noise_seed as i64);
+        let b0 = base as i64;
+        let ha = hash64x4(_mm256_xor_si256(
+            seed,
+            _mm256_set_epi64x(b0 + 3, b0 + 2, b0 + 1, b0),
+        ));
+        let hb = hash64x4(_mm256_xor_si256(
+            seed,
+            _mm256_set_epi64x(b0 + 7, b0 + 6, b0 + 5, b0 + 4),
+        ));
+        let split = _mm256_setr_epi32(0, 2, 4, 6, 1, 3, 5, 7);
+        let pa = _mm256_permutevar8x32_epi32(ha, split);
+        let pb = _mm256_permutevar8x32_epi32(hb, split);
+        let lo = _mm256_permute2x128_si256::<0x20>(pa, pb);
+        let hi = _mm256_permute2x128_si256::<0x31>(pa, pb);
         let m16 = _mm256_set1_epi32(0xFFFF);
         let k = _mm256_set1_ps(1.0 / 65536.0);
         let field = |x: __m256i| _mm256_mul_ps(_mm256_cvtepi32_ps(x), k);
@@ -675,5 +683,68 @@ pub(crate) unsafe fn hit8(
             [hmin(lo_x), hmin(lo_y), hmax(hi_x), hmax(hi_y)],
             hmax(hi_f),
         )
+    }
+}
+
+/// 64-bit wrapping multiply by a constant, per lane (AVX2 has only
+/// 32 × 32 → 64 multiplies).
+#[inline]
+#[target_feature(enable = "avx2")]
+fn mul64(a: __m256i, k: u64) -> __m256i {
+    let kl = _mm256_set1_epi64x(k as u32 as i64);
+    let kh = _mm256_set1_epi64x((k >> 32) as i64);
+    let lo = _mm256_mul_epu32(a, kl);
+    let cross = _mm256_add_epi64(
+        _mm256_mul_epu32(_mm256_srli_epi64(a, 32), kl),
+        _mm256_mul_epu32(a, kh),
+    );
+    _mm256_add_epi64(lo, _mm256_slli_epi64(cross, 32))
+}
+
+/// `texture::hash64` (SplitMix64) on four 64-bit lanes.
+#[inline]
+#[target_feature(enable = "avx2")]
+fn hash64x4(x: __m256i) -> __m256i {
+    let x = _mm256_add_epi64(x, _mm256_set1_epi64x(0x9E37_79B9_7F4A_7C15_u64 as i64));
+    let x = mul64(
+        _mm256_xor_si256(x, _mm256_srli_epi64(x, 30)),
+        0xBF58_476D_1CE4_E5B9,
+    );
+    let x = mul64(
+        _mm256_xor_si256(x, _mm256_srli_epi64(x, 27)),
+        0x94D0_49BB_1331_11EB,
+    );
+    _mm256_xor_si256(x, _mm256_srli_epi64(x, 31))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn hash64x4_matches_scalar() {
+        if !std::arch::is_x86_feature_detected!("avx2") {
+            return;
+        }
+        let xs = [
+            0u64,
+            1,
+            0xFFFF_FFFF,
+            u64::MAX,
+            0x1234_5678_9ABC_DEF0,
+            77,
+            1 << 40,
+            3,
+        ];
+        for c in xs.chunks(4) {
+            // SAFETY: AVX2 checked above; the array holds 4 u64.
+            let got: [u64; 4] = unsafe {
+                let v = hash64x4(_mm256_loadu_si256(c.as_ptr() as *const __m256i));
+                std::mem::transmute(v)
+            };
+            for (g, x) in got.iter().zip(c) {
+                assert_eq!(*g, super::super::texture::hash64(*x));
+            }
+        }
     }
 }
