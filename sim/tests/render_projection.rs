@@ -2,8 +2,8 @@
 //! rendered edges vs. ground truth, and resolution consistency.
 
 use ibvs_sim::render::{
-    Distortion, FrameOptions, Intrinsics, Lighting, Ranges, Renderer, Scene, SceneParams, Sensor,
-    TableKind, TableParams, look_at_pose,
+    Distortion, FrameOptions, Intrinsics, Lighting, Motion, Ranges, Renderer, Scene, SceneParams,
+    Sensor, TableKind, TableParams, look_at_pose,
 };
 use nalgebra::Point3;
 use rand::{Rng, SeedableRng};
@@ -407,4 +407,45 @@ fn a_distractor_on_a_corner_makes_it_invisible() {
     assert_eq!(hidden.len(), 1, "{:?}", gt.visible);
     let w = gt.corners_world[hidden[0]];
     assert!((w[0] - corner[0]).abs() < 1e-12 && (w[1] - corner[1]).abs() < 1e-12);
+}
+
+/// The SIMD kernels (AVX2, where the CPU has it) must give exactly the
+/// scalar path's pixels: sharp, distorted, blurred, tags and tea bags.
+#[test]
+fn simd_and_scalar_paths_agree_bit_for_bit() {
+    use ibvs_sim::render::testset;
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let images = testset::load(&root.join("testsets/v1.json")).expect("load spec");
+    let k = Intrinsics::zed_mini_320x180();
+    let mut checked = 0;
+    for (n, t) in images.iter().step_by(37).take(12).enumerate() {
+        let scene = Scene::new(&t.scene_params()).expect("scene");
+        let dist = if n % 3 == 1 {
+            Distortion {
+                k1: -0.12,
+                k2: 0.03,
+                ..Default::default()
+            }
+        } else {
+            Distortion::default()
+        };
+        let opts = FrameOptions {
+            frame_index: n as u64,
+            motion: (n % 4 == 2).then_some(Motion {
+                twist: [0.04, -0.02, 0.0, 0.1, 0.0, 0.4],
+                exposure_s: 0.015,
+            }),
+        };
+        let mut fast = Renderer::new(k, dist).unwrap();
+        let mut slow = Renderer::new(k, dist).unwrap();
+        slow.set_simd(false);
+        let mut a = vec![0u8; 3 * 320 * 180];
+        let mut b = a.clone();
+        fast.render(&scene, &t.pose(), &opts, &mut a).unwrap();
+        slow.render(&scene, &t.pose(), &opts, &mut b).unwrap();
+        let diff = a.iter().zip(&b).filter(|(x, y)| x != y).count();
+        assert_eq!(diff, 0, "{}: {diff} bytes differ", t.id);
+        checked += 1;
+    }
+    assert!(checked >= 10);
 }

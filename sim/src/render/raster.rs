@@ -1025,6 +1025,9 @@ pub struct Renderer {
     lut: Vec<u8>,
     /// The same table as 32-bit entries, for SIMD gathers.
     lut32: Vec<i32>,
+    /// Use the SIMD kernels where the CPU has them (default; tests compare
+    /// against the scalar path).
+    simd: bool,
 }
 
 /// The sensor stage: vignetting, noise, sRGB response, for one frame.
@@ -1035,6 +1038,7 @@ pub(super) struct Finish<'a> {
     pub(super) shot_noise: f32,
     pub(super) lut: &'a [u8],
     pub(super) lut32: &'a [i32],
+    pub(super) simd: bool,
 }
 
 impl Finish<'_> {
@@ -1068,7 +1072,7 @@ impl Finish<'_> {
     fn row(&self, base: usize, rgb: &[[f32; 3]], r2: &[f32], out: &mut [u8]) {
         let mut i0 = 0;
         #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx2") {
+        if self.simd && std::arch::is_x86_feature_detected!("avx2") {
             while i0 + 8 <= rgb.len() {
                 // SAFETY: AVX2 detected just above.
                 unsafe {
@@ -1152,7 +1156,15 @@ impl Renderer {
             row: vec![[0.0; 3]; w],
             lut: srgb_lut(),
             lut32: srgb_lut().into_iter().map(i32::from).collect(),
+            simd: true,
         })
+    }
+
+    /// Turn the SIMD kernels off (or back on). They give bit-identical
+    /// images; this exists so tests can check exactly that.
+    #[doc(hidden)]
+    pub fn set_simd(&mut self, on: bool) {
+        self.simd = on;
     }
 
     /// The camera model.
@@ -1200,6 +1212,7 @@ impl Renderer {
             shot_noise: sensor.shot_noise,
             lut: &self.lut,
             lut32: &self.lut32,
+            simd: self.simd,
         };
         let w = k.width as usize;
         let (centers, corners, pix, r2) = (&self.centers, &self.corners, self.pix, &self.r2);
@@ -1208,6 +1221,7 @@ impl Renderer {
         match opts.motion {
             None => {
                 render_pass(
+                    self.simd,
                     rays,
                     centers,
                     corners,
@@ -1240,13 +1254,24 @@ impl Renderer {
                         Vector3::new(t[3], t[4], t[5]) * tau,
                     );
                     let p = pose * delta;
-                    render_pass(rays, centers, corners, pix, k, scene, &p, row, |j, rgb| {
-                        for (a, c) in acc[j * w..(j + 1) * w].iter_mut().zip(rgb) {
-                            a[0] += c[0] * wt;
-                            a[1] += c[1] * wt;
-                            a[2] += c[2] * wt;
-                        }
-                    });
+                    render_pass(
+                        self.simd,
+                        rays,
+                        centers,
+                        corners,
+                        pix,
+                        k,
+                        scene,
+                        &p,
+                        row,
+                        |j, rgb| {
+                            for (a, c) in acc[j * w..(j + 1) * w].iter_mut().zip(rgb) {
+                                a[0] += c[0] * wt;
+                                a[1] += c[1] * wt;
+                                a[2] += c[2] * wt;
+                            }
+                        },
+                    );
                 }
                 for j in 0..k.height as usize {
                     let base = j * w;
@@ -1275,6 +1300,7 @@ impl Renderer {
 /// so the pixels are bit-identical to the baseline x86-64 build.
 #[allow(clippy::too_many_arguments)]
 fn render_pass(
+    simd: bool,
     rays: (&[f32], &[f32]),
     centers: &[[f32; 3]],
     corners: &[[f32; 2]],
@@ -1286,7 +1312,7 @@ fn render_pass(
     on_row: impl FnMut(usize, &[[f32; 3]]),
 ) {
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
+    if simd && std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU supports AVX2 (checked just above).
         unsafe { render_pass_avx2(rays, centers, corners, pix, k, scene, pose, row, on_row) };
         return;
