@@ -6,6 +6,14 @@
 //! lookups). Pixels whose footprint straddles a shape boundary are
 //! supersampled 4 × 4, which anti-aliases edges with 1/16-pixel coverage
 //! resolution while interior pixels cost one sample.
+//!
+//! Speed: rows are walked in spans of 8 pixels. A span whose footprint
+//! meets no shape's box sees only the table; a span deep inside the tea
+//! bag, or in its contact-shadow ring with nothing else near, sees only the
+//! bag. Those spans (most of a frame) and the sensor stage run in AVX2
+//! kernels ([`super::simd`]) that repeat the scalar arithmetic operation
+//! for operation, so images do not depend on the CPU; everything else
+//! takes the scalar path.
 
 use nalgebra::{Isometry3, Vector3};
 

@@ -273,8 +273,7 @@ fn light8(t: &TableView<'_>, x: __m256, y: __m256) -> __m256 {
         _mm256_set1_ps(1.0),
         _mm256_div_ps(_mm256_set1_ps(t.hotspot_gain), _mm256_mul_ps(q, q)),
     );
-    let e = _mm256_mul_ps(_mm256_add_ps(_mm256_set1_ps(t.ambient), dir), hot);
-    e
+    _mm256_mul_ps(_mm256_add_ps(_mm256_set1_ps(t.ambient), dir), hot)
 }
 
 /// `alb × gain × e` per channel, stored to eight RGB triples.
