@@ -1510,6 +1510,7 @@ fn render_pass_impl<const AVX2: bool>(
                         &view,
                         bv,
                         scene.only_bag(&area, fp_max),
+                        false,
                         &g(&xs),
                         &g(&ys),
                         &g(&fps),
@@ -1538,21 +1539,96 @@ fn render_pass_impl<const AVX2: bool>(
                 let c10 = corners[j * (w + 1) + i + 1];
                 let c01 = corners[(j + 1) * (w + 1) + i];
                 let c11 = corners[(j + 1) * (w + 1) + i + 1];
-                let mut sum = [0.0f32; 3];
-                for b in SUB {
-                    for a in SUB {
-                        let rx = (c00[0] * (1.0 - a) + c10[0] * a) * (1.0 - b)
-                            + (c01[0] * (1.0 - a) + c11[0] * a) * b;
-                        let ry = (c00[1] * (1.0 - a) + c10[1] * a) * (1.0 - b)
-                            + (c01[1] * (1.0 - a) + c11[1] * a) * b;
-                        let col = match hit(rx, ry) {
-                            Some((x, y, _, _)) => scene.sample_at(x, y, fp * 0.25).0,
-                            None => background,
-                        };
-                        sum[0] += col[0];
-                        sum[1] += col[1];
-                        sum[2] += col[2];
+                // The sub-samples' table points (NaN where a ray misses).
+                let (mut sx, mut sy) = ([f32::NAN; 16], [f32::NAN; 16]);
+                let mut sub_area = Bbox {
+                    x0: f32::INFINITY,
+                    y0: f32::INFINITY,
+                    x1: f32::NEG_INFINITY,
+                    y1: f32::NEG_INFINITY,
+                };
+                let mut sub_all = true;
+                for (q, (b, a)) in SUB
+                    .iter()
+                    .flat_map(|b| SUB.iter().map(move |a| (*b, *a)))
+                    .enumerate()
+                {
+                    let rx = (c00[0] * (1.0 - a) + c10[0] * a) * (1.0 - b)
+                        + (c01[0] * (1.0 - a) + c11[0] * a) * b;
+                    let ry = (c00[1] * (1.0 - a) + c10[1] * a) * (1.0 - b)
+                        + (c01[1] * (1.0 - a) + c11[1] * a) * b;
+                    match hit(rx, ry) {
+                        Some((x, y, _, _)) => {
+                            (sx[q], sy[q]) = (x, y);
+                            sub_area = sub_area.union(Bbox {
+                                x0: x,
+                                y0: y,
+                                x1: x,
+                                y1: y,
+                            });
+                        }
+                        None => sub_all = false,
                     }
+                }
+                let fq = fp * 0.25;
+                let mut cols = [[0.0f32; 3]; 16];
+                #[allow(unused_mut)]
+                let mut done = false;
+                // On the tea bag's outline with nothing else near: the bag
+                // kernel, each lane bag or ring.
+                #[cfg(target_arch = "x86_64")]
+                if AVX2
+                    && sub_all
+                    && let Some(bv) = &bag_view
+                    && scene.nothing_above(&sub_area, fq)
+                    && scene.only_bag(&sub_area, fq)
+                {
+                    let h8 =
+                        |a: &[f32; 16], o: usize| -> [f32; 8] { std::array::from_fn(|q| a[o + q]) };
+                    let (mut lo, mut hi) = ([[0.0f32; 3]; 8], [[0.0f32; 3]; 8]);
+                    let f8 = [fq; 8];
+                    // SAFETY: AVX2 is true only in the copy of this loop that
+                    // `render_pass` runs after detecting AVX2.
+                    done = unsafe {
+                        super::simd::bag8(
+                            &view,
+                            bv,
+                            true,
+                            true,
+                            &h8(&sx, 0),
+                            &h8(&sy, 0),
+                            &f8,
+                            &mut lo,
+                        ) && super::simd::bag8(
+                            &view,
+                            bv,
+                            true,
+                            true,
+                            &h8(&sx, 8),
+                            &h8(&sy, 8),
+                            &f8,
+                            &mut hi,
+                        )
+                    };
+                    if done {
+                        cols[..8].copy_from_slice(&lo);
+                        cols[8..].copy_from_slice(&hi);
+                    }
+                }
+                if !done {
+                    for (q, c) in cols.iter_mut().enumerate() {
+                        *c = if sx[q].is_nan() {
+                            background
+                        } else {
+                            scene.sample_at(sx[q], sy[q], fq).0
+                        };
+                    }
+                }
+                let mut sum = [0.0f32; 3];
+                for col in cols {
+                    sum[0] += col[0];
+                    sum[1] += col[1];
+                    sum[2] += col[2];
                 }
                 row[i] = scale3(sum, 1.0 / 16.0);
             }

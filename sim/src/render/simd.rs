@@ -366,8 +366,10 @@ unsafe fn sample_clamp4(tex: &Texture, x: __m256, y: __m256) -> [__m256; 4] {
 /// them: as the scalar `Scene::sample` there — bag paper over the table, or
 /// the table in the bag's contact shadow, times the light. Outside lanes
 /// are only taken with `ring_ok` (the caller found no string, tag or
-/// distractor near the group). Returns false where the group needs the
-/// scalar path.
+/// distractor near the group). With `mixed` (the sub-samples of a pixel on
+/// the outline, where the footprint only picks texture detail) each lane
+/// takes the bag or the ring by the sign of its distance, as the scalar
+/// code does. Returns false where the group needs the scalar path.
 ///
 /// # Safety
 /// The CPU must support AVX2.
@@ -376,6 +378,7 @@ pub(crate) unsafe fn bag8(
     t: &TableView<'_>,
     b: &BagView<'_>,
     ring_ok: bool,
+    mixed: bool,
     xs: &[f32; 8],
     ys: &[f32; 8],
     fps: &[f32; 8],
@@ -405,22 +408,31 @@ pub(crate) unsafe fn bag8(
             ),
             _mm256_set1_ps(b.r),
         );
-        // Inside (sd < 0) and no edge within the footprint (|sd| >= fp).
-        let deep = _mm256_and_ps(
-            _mm256_cmp_ps(sd, zero, _CMP_LT_OQ),
-            _mm256_cmp_ps(abs(sd), fp, _CMP_GE_OQ),
-        );
-        if _mm256_movemask_ps(deep) != 0xFF {
+        let inside = _mm256_cmp_ps(sd, zero, _CMP_LT_OQ);
+        let (take_in, take_out) = if mixed {
+            // Sub-samples of an outline pixel: each lane is bag or ring.
             if !ring_ok {
                 return false;
             }
-            let clear = _mm256_cmp_ps(sd, fp, _CMP_GE_OQ);
-            if _mm256_movemask_ps(clear) != 0xFF {
+            let m = _mm256_movemask_ps(inside);
+            (m != 0, m != 0xFF)
+        } else {
+            // Inside (sd < 0) and no edge within the footprint (|sd| >= fp),
+            // or all outside and clear of the outline.
+            let deep = _mm256_and_ps(inside, _mm256_cmp_ps(abs(sd), fp, _CMP_GE_OQ));
+            if _mm256_movemask_ps(deep) == 0xFF {
+                (true, false)
+            } else if ring_ok && _mm256_movemask_ps(_mm256_cmp_ps(sd, fp, _CMP_GE_OQ)) == 0xFF {
+                (false, true)
+            } else {
                 return false;
             }
-            let Some(tab) = table_albedo8(t, x, y, fp) else {
-                return false;
-            };
+        };
+        let Some(tab) = table_albedo8(t, x, y, fp) else {
+            return false;
+        };
+        let one = _mm256_set1_ps(1.0);
+        let col_out = if take_out {
             // Contact shadow where the bag's box (widened by fp) holds the point.
             let inbox = _mm256_and_ps(
                 _mm256_and_ps(
@@ -471,23 +483,28 @@ pub(crate) unsafe fn bag8(
                 ),
             );
             let ao = _mm256_blendv_ps(one, ao, inbox);
-            let col = tab.map(|c| _mm256_mul_ps(c, ao));
-            store_lit(t, col, light8(t, x, y), out);
-            return true;
-        }
-        let k = _mm256_set1_ps(b.texel_per_m);
-        let u = _mm256_mul_ps(_mm256_add_ps(lx, _mm256_set1_ps(b.hl)), k);
-        let v = _mm256_mul_ps(_mm256_sub_ps(_mm256_set1_ps(b.hw), ly), k);
-        let bag = sample_clamp4(b.tex, u, v);
-        let Some(tab) = table_albedo8(t, x, y, fp) else {
-            return false;
+            tab.map(|c| _mm256_mul_ps(c, ao))
+        } else {
+            tab
         };
-        let one = _mm256_set1_ps(1.0);
-        let tr = bag[3];
-        let otr = _mm256_sub_ps(one, tr);
-        let col = std::array::from_fn(|c| {
-            _mm256_add_ps(_mm256_mul_ps(bag[c], otr), _mm256_mul_ps(tab[c], tr))
-        });
+        let col = if take_in {
+            let k = _mm256_set1_ps(b.texel_per_m);
+            let u = _mm256_mul_ps(_mm256_add_ps(lx, _mm256_set1_ps(b.hl)), k);
+            let v = _mm256_mul_ps(_mm256_sub_ps(_mm256_set1_ps(b.hw), ly), k);
+            let bag = sample_clamp4(b.tex, u, v);
+            let tr = bag[3];
+            let otr = _mm256_sub_ps(one, tr);
+            let col_in: [__m256; 3] = std::array::from_fn(|c| {
+                _mm256_add_ps(_mm256_mul_ps(bag[c], otr), _mm256_mul_ps(tab[c], tr))
+            });
+            if take_out {
+                std::array::from_fn(|c| _mm256_blendv_ps(col_out[c], col_in[c], inside))
+            } else {
+                col_in
+            }
+        } else {
+            col_out
+        };
         store_lit(t, col, light8(t, x, y), out);
         true
     }
