@@ -374,6 +374,7 @@ unsafe fn sample_clamp4(tex: &Texture, x: __m256, y: __m256) -> [__m256; 4] {
 /// # Safety
 /// The CPU must support AVX2.
 #[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
 pub(crate) unsafe fn bag8(
     t: &TableView<'_>,
     b: &BagView<'_>,
