@@ -6,6 +6,14 @@
 //! lookups). Pixels whose footprint straddles a shape boundary are
 //! supersampled 4 × 4, which anti-aliases edges with 1/16-pixel coverage
 //! resolution while interior pixels cost one sample.
+//!
+//! Speed: rows are walked in spans of 8 pixels. A span whose footprint
+//! meets no shape's box sees only the table; a span deep inside the tea
+//! bag, or in its contact-shadow ring with nothing else near, sees only the
+//! bag. Those spans (most of a frame) and the sensor stage run in AVX2
+//! kernels ([`super::simd`]) that repeat the scalar arithmetic operation
+//! for operation, so images do not depend on the CPU; everything else
+//! takes the scalar path.
 
 use nalgebra::{Isometry3, Vector3};
 
@@ -50,11 +58,11 @@ impl Local {
 }
 
 #[derive(Debug, Clone, Copy)]
-struct Bbox {
-    x0: f32,
-    y0: f32,
-    x1: f32,
-    y1: f32,
+pub(super) struct Bbox {
+    pub(super) x0: f32,
+    pub(super) y0: f32,
+    pub(super) x1: f32,
+    pub(super) y1: f32,
 }
 
 impl Bbox {
@@ -73,6 +81,11 @@ impl Bbox {
             x1: self.x1.max(o.x1),
             y1: self.y1.max(o.y1),
         }
+    }
+    /// Whether `o` widened by `m` overlaps this box.
+    #[inline]
+    fn overlaps(&self, o: &Bbox, m: f32) -> bool {
+        self.x1 > o.x0 - m && self.x0 < o.x1 + m && self.y1 > o.y0 - m && self.y0 < o.y1 + m
     }
     #[inline]
     fn contains(&self, x: f32, y: f32, m: f32) -> bool {
@@ -168,7 +181,7 @@ impl Obj {
     }
 
     fn albedo(&self, lx: f32, ly: f32, detail: &Texture) -> [f32; 3] {
-        let n = detail.sample_wrap(lx * 4000.0 + 31.0, ly * 4000.0 + 17.0)[0];
+        let n = detail.sample_wrap_n::<1>(lx * 4000.0 + 31.0, ly * 4000.0 + 17.0)[0];
         let base = match self.pattern {
             Pattern::Solid => self.color,
             Pattern::Stripes => {
@@ -216,7 +229,10 @@ struct BagGeom {
     /// Contact-shadow offset in the bag frame (shadow falls away from the light).
     ao_shift: [f32; 2],
     string: Vec<[f32; 2]>,
+    /// Around the string and the tag (and the bag): gates the tag test.
     string_bbox: Bbox,
+    /// Around the string's points only: gates the segment distances.
+    cord_bbox: Bbox,
     string_color: [f32; 3],
     tag: Option<(Obj, [f32; 3])>,
 }
@@ -239,13 +255,31 @@ enum TargetGeom {
 }
 
 #[derive(Debug, Clone, Copy)]
-struct ShadowGeom {
-    a: [f32; 2],
-    b: [f32; 2],
-    half_width: f32,
-    penumbra: f32,
-    strength: f32,
-    bbox: Bbox,
+pub(super) struct ShadowGeom {
+    pub(super) a: [f32; 2],
+    pub(super) b: [f32; 2],
+    pub(super) half_width: f32,
+    pub(super) penumbra: f32,
+    pub(super) strength: f32,
+    pub(super) bbox: Bbox,
+}
+
+/// What the table-only path reads from a [`Scene`] (for the SIMD kernel).
+#[derive(Debug, Clone, Copy)]
+pub(super) struct TableView<'a> {
+    pub(super) table: &'a [Texture],
+    pub(super) texel_per_m: f32,
+    pub(super) origin: [f32; 2],
+    pub(super) rot: [f32; 2],
+    pub(super) detail: &'a Texture,
+    pub(super) detail_gain: f32,
+    pub(super) shadow: Option<&'a ShadowGeom>,
+    pub(super) ambient: f32,
+    pub(super) directional: f32,
+    pub(super) hotspot: [f32; 2],
+    pub(super) hotspot_inv_r2: f32,
+    pub(super) hotspot_gain: f32,
+    pub(super) gain: [f32; 3],
 }
 
 /// A scene compiled for rendering: textures generated, shapes prepared.
@@ -496,6 +530,7 @@ impl Scene {
                 let az = params.lighting.azimuth as f32 - b.yaw as f32;
                 let ao_shift = [-az.cos() * 0.0015, -az.sin() * 0.0015];
                 let (mut string, mut string_bbox, mut tag) = (Vec::new(), bbox, None);
+                let mut cord_bbox: Option<Bbox> = None;
                 if let Some(t) = &b.tag {
                     let start = [hl - 0.003, 0.0];
                     let end = [
@@ -512,7 +547,9 @@ impl Scene {
                         string.push(frame.to_world(lx, ly));
                     }
                     for p in &string {
-                        string_bbox = string_bbox.union(Bbox::around(*p, 0.002));
+                        let pb = Bbox::around(*p, 0.002);
+                        string_bbox = string_bbox.union(pb);
+                        cord_bbox = Some(cord_bbox.map_or(pb, |c| c.union(pb)));
                     }
                     let tc = frame.to_world(t.offset[0] as f32, t.offset[1] as f32);
                     let tyaw = b.yaw + t.yaw;
@@ -540,6 +577,13 @@ impl Scene {
                     ao_shift,
                     string,
                     string_bbox,
+                    // No string: an empty box (nothing is inside it).
+                    cord_bbox: cord_bbox.unwrap_or(Bbox {
+                        x0: f32::INFINITY,
+                        y0: f32::INFINITY,
+                        x1: f32::NEG_INFINITY,
+                        y1: f32::NEG_INFINITY,
+                    }),
                     string_color: scale3(b.paper, 0.95),
                     tag,
                 }))
@@ -660,7 +704,7 @@ impl Scene {
 
     /// Table albedo; `fp` is the pixel footprint (m) and picks the mip
     /// level (no texture shimmer in distant views, and less memory traffic).
-    #[inline]
+    #[inline(always)]
     fn table_albedo(&self, x: f32, y: f32, fp: f32) -> [f32; 3] {
         let k = self.table_texel_per_m;
         let texels = fp * k;
@@ -674,13 +718,13 @@ impl Scene {
         let ks = k / (1 << level) as f32;
         let [c, s] = self.table_rot;
         let (u, v) = (c * x + s * y, -s * x + c * y);
-        let t = self.table[level].sample_wrap(
+        let t = self.table[level].sample_wrap_n::<3>(
             (u + self.table_origin[0]) * ks,
             (v + self.table_origin[1]) * ks,
         );
         // Fine grain only where a pixel is small enough to see it.
         if fp < 0.0006 {
-            let d = self.detail.sample_wrap(x * 8000.0, y * 8000.0)[0];
+            let d = self.detail.sample_wrap_n::<1>(x * 8000.0, y * 8000.0)[0];
             scale3([t[0], t[1], t[2]], 1.0 + self.detail_gain * (d - 0.5))
         } else {
             [t[0], t[1], t[2]]
@@ -688,7 +732,7 @@ impl Scene {
     }
 
     /// Irradiance × camera gain at a table point.
-    #[inline]
+    #[inline(always)]
     fn light(&self, x: f32, y: f32) -> [f32; 3] {
         let mut dir = self.directional;
         if let Some(s) = &self.shadow
@@ -709,19 +753,19 @@ impl Scene {
     /// shape boundary there (for the anti-aliasing decision).
     /// Like `sample` but with shape bounding boxes tested exactly (`fp`
     /// only chooses texture detail): used for the sub-samples.
-    #[inline]
+    #[inline(always)]
     fn sample_at(&self, x: f32, y: f32, fp: f32) -> ([f32; 3], f32) {
         self.sample(x, y, fp)
     }
 
-    #[inline]
+    #[inline(always)]
     fn sample(&self, x: f32, y: f32, fp: f32) -> ([f32; 3], f32) {
         let (alb, near) = self.albedo(x, y, fp);
         let l = self.light(x, y);
         ([alb[0] * l[0], alb[1] * l[1], alb[2] * l[2]], near)
     }
 
-    #[inline]
+    #[inline(always)]
     fn albedo(&self, x: f32, y: f32, fp: f32) -> ([f32; 3], f32) {
         let mut near = f32::INFINITY;
         for o in &self.above {
@@ -780,14 +824,18 @@ impl Scene {
                             return (c, near);
                         }
                     }
-                    let mut d2 = f32::INFINITY;
-                    for w in b.string.windows(2) {
-                        d2 = d2.min(dist2_segment(x, y, w[0], w[1]));
-                    }
-                    let sd = d2.sqrt() - 0.0003;
-                    near = near.min(sd.abs());
-                    if sd < 0.0 {
-                        return (b.string_color, near);
+                    // Beyond the cord's box by more than fp the string is
+                    // farther than fp: neither hit nor near an edge.
+                    if b.cord_bbox.contains(x, y, fp) {
+                        let mut d2 = f32::INFINITY;
+                        for w in b.string.windows(2) {
+                            d2 = d2.min(dist2_segment(x, y, w[0], w[1]));
+                        }
+                        let sd = d2.sqrt() - 0.0003;
+                        near = near.min(sd.abs());
+                        if sd < 0.0 {
+                            return (b.string_color, near);
+                        }
                     }
                 }
             }
@@ -811,7 +859,7 @@ impl Scene {
                                 }
                             }
                         }
-                        let n = self.detail.sample_wrap(x * 6000.0, y * 6000.0)[0];
+                        let n = self.detail.sample_wrap_n::<1>(x * 6000.0, y * 6000.0)[0];
                         let paper = scale3(t.paper, 0.97 + 0.06 * n);
                         return (if white { paper } else { scale3(paper, 0.06) }, near);
                     }
@@ -831,6 +879,96 @@ impl Scene {
             }
         }
         (scale3(self.table_albedo(x, y, fp), ao), near)
+    }
+
+    /// Whether every point of `area` sees only the table: no shape's box,
+    /// widened by the footprint `fp` (and the contact-shadow reach), meets
+    /// it. There [`Scene::sample`] is exactly the table's colour with no
+    /// edge nearby, so a whole span of pixels can skip the shape tests.
+    fn only_table(&self, area: &Bbox, fp: f32) -> bool {
+        if self.above.iter().any(|o| area.overlaps(&o.bbox, fp)) {
+            return false;
+        }
+        let target = match &self.target {
+            TargetGeom::Bag(b) => area.overlaps(&b.bbox, fp) || area.overlaps(&b.string_bbox, fp),
+            TargetGeom::Tags(t) => area.overlaps(&t.bbox, fp),
+        };
+        !target
+            && !self
+                .below
+                .iter()
+                .any(|o| area.overlaps(&o.bbox, fp + AO_REACH))
+    }
+
+    /// The table and lighting, for the SIMD table-only kernel.
+    #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+    pub(super) fn table_view(&self) -> TableView<'_> {
+        TableView {
+            table: &self.table,
+            texel_per_m: self.table_texel_per_m,
+            origin: self.table_origin,
+            rot: self.table_rot,
+            detail: &self.detail,
+            detail_gain: self.detail_gain,
+            shadow: self.shadow.as_ref(),
+            ambient: self.ambient,
+            directional: self.directional,
+            hotspot: self.hotspot,
+            hotspot_inv_r2: self.hotspot_inv_r2,
+            hotspot_gain: self.hotspot_gain,
+            gain: self.gain,
+        }
+    }
+
+    /// The tea bag for the SIMD bag-interior kernel, if the target is one.
+    #[cfg(target_arch = "x86_64")]
+    fn bag_view(&self) -> Option<super::simd::BagView<'_>> {
+        match &self.target {
+            TargetGeom::Bag(b) => Some(super::simd::BagView {
+                frame: [b.frame.cx, b.frame.cy, b.frame.c, b.frame.s],
+                hl: b.hl,
+                hw: b.hw,
+                r: b.r,
+                tex: &b.tex,
+                texel_per_m: b.texel_per_m,
+                ao_shift: b.ao_shift,
+                bbox: [b.bbox.x0, b.bbox.y0, b.bbox.x1, b.bbox.y1],
+            }),
+            TargetGeom::Tags(_) => None,
+        }
+    }
+
+    /// Whether, around the tea bag, only the bag itself and its contact
+    /// shadow can matter in `area`: no string, tag or distractor under the
+    /// target within reach.
+    #[cfg(target_arch = "x86_64")]
+    fn only_bag(&self, area: &Bbox, fp: f32) -> bool {
+        let TargetGeom::Bag(b) = &self.target else {
+            return false;
+        };
+        let tag = b
+            .tag
+            .as_ref()
+            .is_some_and(|(t, _)| area.overlaps(&t.bbox, fp));
+        !tag && !area.overlaps(&b.cord_bbox, fp)
+            && !self
+                .below
+                .iter()
+                .any(|o| area.overlaps(&o.bbox, fp + AO_REACH))
+    }
+
+    /// Whether no shape lying above the target comes within `fp` of `area`.
+    #[cfg(target_arch = "x86_64")]
+    fn nothing_above(&self, area: &Bbox, fp: f32) -> bool {
+        !self.above.iter().any(|o| area.overlaps(&o.bbox, fp))
+    }
+
+    /// [`Scene::sample`] where [`Scene::only_table`] holds.
+    #[inline(always)]
+    fn sample_table(&self, x: f32, y: f32, fp: f32) -> [f32; 3] {
+        let alb = self.table_albedo(x, y, fp);
+        let l = self.light(x, y);
+        [alb[0] * l[0], alb[1] * l[1], alb[2] * l[2]]
     }
 
     /// The four ground-truth points in the world with their tag ids.
@@ -884,8 +1022,83 @@ pub struct Renderer {
     corners: Vec<[f32; 2]>,
     /// World footprint per unit distance of one pixel, with a safety factor.
     pix: f32,
+    /// Normalised squared radius of each pixel centre (vignetting).
+    r2: Vec<f32>,
+    /// The centre rays' x and y again, contiguous (for SIMD loads).
+    rx: Vec<f32>,
+    ry: Vec<f32>,
     acc: Vec<[f32; 3]>,
+    /// One row of linear RGB.
+    row: Vec<[f32; 3]>,
     lut: Vec<u8>,
+    /// The same table as 32-bit entries, for SIMD gathers.
+    lut32: Vec<i32>,
+    /// Use the SIMD kernels where the CPU has them (default; tests compare
+    /// against the scalar path).
+    simd: bool,
+}
+
+/// The sensor stage: vignetting, noise, sRGB response, for one frame.
+pub(super) struct Finish<'a> {
+    pub(super) vig: f32,
+    pub(super) noise_seed: u64,
+    pub(super) read_noise: f32,
+    pub(super) shot_noise: f32,
+    pub(super) lut: &'a [u8],
+    pub(super) lut32: &'a [i32],
+    pub(super) simd: bool,
+}
+
+impl Finish<'_> {
+    /// One pixel: `idx` is its index in the image (seeds its noise).
+    #[inline(always)]
+    fn pixel(&self, idx: usize, rgb: [f32; 3], r2: f32, px: &mut [u8]) {
+        let v = (1.0 - self.vig * r2).max(0.0);
+        let h1 = hash64(self.noise_seed ^ idx as u64);
+        let u = |h: u64, s: u32| ((h >> s) & 0xFFFF) as f32 * (1.0 / 65536.0);
+        // Mostly luma noise (triangular) with a smaller chroma part, as
+        // a camera's ISP leaves it after demosaicing and chroma
+        // denoising; one hash per pixel.
+        let common = 0.85 * (u(h1, 0) + u(h1, 16) - 1.0);
+        let (cr, cb) = (u(h1, 32) - 0.5, u(h1, 48) - 0.5);
+        let tri = [
+            common + 0.5 * cr,
+            common - 0.25 * (cr + cb),
+            common + 0.5 * cb,
+        ];
+        // Shot noise from the pixel's luminance: one square root, not three.
+        let lum = (0.3 * rgb[0] + 0.59 * rgb[1] + 0.11 * rgb[2]) * v;
+        let sigma = (self.read_noise + self.shot_noise * lum.max(0.0).sqrt()) * 2.449;
+        for c in 0..3 {
+            let s = (rgb[c] * v).max(0.0);
+            let val = s + sigma * tri[c];
+            px[c] = self.lut[((val.clamp(0.0, 1.0)) * (LUT_N - 1) as f32) as usize];
+        }
+    }
+
+    /// A row of pixels starting at image index `base`.
+    fn row(&self, base: usize, rgb: &[[f32; 3]], r2: &[f32], out: &mut [u8]) {
+        let mut i0 = 0;
+        #[cfg(target_arch = "x86_64")]
+        if self.simd && std::arch::is_x86_feature_detected!("avx2") {
+            while i0 + 8 <= rgb.len() {
+                // SAFETY: AVX2 detected just above.
+                unsafe {
+                    super::simd::finish8(
+                        self,
+                        base + i0,
+                        &rgb[i0..i0 + 8],
+                        &r2[i0..i0 + 8],
+                        &mut out[3 * i0..3 * i0 + 24],
+                    )
+                };
+                i0 += 8;
+            }
+        }
+        for i in i0..rgb.len() {
+            self.pixel(base + i, rgb[i], r2[i], &mut out[3 * i..3 * i + 3]);
+        }
+    }
 }
 
 const LUT_N: usize = 4096;
@@ -918,12 +1131,14 @@ impl Renderer {
         let (w, h) = (intrinsics.width as usize, intrinsics.height as usize);
         let rmax2 = ((w * w + h * h) as f64) / 4.0;
         let mut centers = Vec::with_capacity(w * h);
+        let mut r2s = Vec::with_capacity(w * h);
         for j in 0..h {
             for i in 0..w {
                 let (u, v) = (i as f64 + 0.5, j as f64 + 0.5);
                 let r = model.pixel_ray(u, v);
                 let r2 = ((u - intrinsics.u0).powi(2) + (v - intrinsics.v0).powi(2)) / rmax2;
                 centers.push([r.x as f32, r.y as f32, r2 as f32]);
+                r2s.push(r2 as f32);
             }
         }
         let mut corners = Vec::with_capacity((w + 1) * (h + 1));
@@ -933,6 +1148,8 @@ impl Renderer {
                 corners.push([r.x as f32, r.y as f32]);
             }
         }
+        let rx = centers.iter().map(|c| c[0]).collect();
+        let ry = centers.iter().map(|c| c[1]).collect();
         let stretch = if distortion.is_zero() { 1.0 } else { 1.5 };
         let pix = (stretch / intrinsics.fx.min(intrinsics.fy)) as f32;
         Ok(Self {
@@ -940,9 +1157,22 @@ impl Renderer {
             centers,
             corners,
             pix,
+            rx,
+            ry,
+            r2: r2s,
             acc: vec![[0.0; 3]; w * h],
+            row: vec![[0.0; 3]; w],
             lut: srgb_lut(),
+            lut32: srgb_lut().into_iter().map(i32::from).collect(),
+            simd: true,
         })
+    }
+
+    /// Turn the SIMD kernels off (or back on). They give bit-identical
+    /// images; this exists so tests can check exactly that.
+    #[doc(hidden)]
+    pub fn set_simd(&mut self, on: bool) {
+        self.simd = on;
     }
 
     /// The camera model.
@@ -983,51 +1213,47 @@ impl Renderer {
             });
         }
         let sensor = &scene.params.sensor;
-        let vig = scene.params.lighting.vignetting;
-        let noise_seed = hash64(scene.params.seed ^ hash64(opts.frame_index ^ 0x5E45));
-        let lut = &self.lut;
-        let finish = |idx: usize, rgb: [f32; 3], r2: f32, px: &mut [u8]| {
-            let v = (1.0 - vig * r2).max(0.0);
-            let h1 = hash64(noise_seed ^ idx as u64);
-            let u = |h: u64, s: u32| ((h >> s) & 0xFFFF) as f32 * (1.0 / 65536.0);
-            // Mostly luma noise (triangular) with a smaller chroma part, as
-            // a camera's ISP leaves it after demosaicing and chroma
-            // denoising; one hash per pixel.
-            let common = 0.85 * (u(h1, 0) + u(h1, 16) - 1.0);
-            let (cr, cb) = (u(h1, 32) - 0.5, u(h1, 48) - 0.5);
-            let tri = [
-                common + 0.5 * cr,
-                common - 0.25 * (cr + cb),
-                common + 0.5 * cb,
-            ];
-            // Shot noise from the pixel's luminance: one square root, not three.
-            let lum = (0.3 * rgb[0] + 0.59 * rgb[1] + 0.11 * rgb[2]) * v;
-            let sigma = (sensor.read_noise + sensor.shot_noise * lum.max(0.0).sqrt()) * 2.449;
-            for c in 0..3 {
-                let s = (rgb[c] * v).max(0.0);
-                let val = s + sigma * tri[c];
-                px[c] = lut[((val.clamp(0.0, 1.0)) * (LUT_N - 1) as f32) as usize];
-            }
+        let fin = Finish {
+            vig: scene.params.lighting.vignetting,
+            noise_seed: hash64(scene.params.seed ^ hash64(opts.frame_index ^ 0x5E45)),
+            read_noise: sensor.read_noise,
+            shot_noise: sensor.shot_noise,
+            lut: &self.lut,
+            lut32: &self.lut32,
+            simd: self.simd,
         };
+        let w = k.width as usize;
+        let (centers, corners, pix, r2) = (&self.centers, &self.corners, self.pix, &self.r2);
+        let rays = (&self.rx[..], &self.ry[..]);
+        let row = &mut self.row;
         match opts.motion {
             None => {
-                let centers = &self.centers;
                 render_pass(
-                    &self.centers,
-                    &self.corners,
-                    self.pix,
+                    self.simd,
+                    rays,
+                    centers,
+                    corners,
+                    pix,
                     k,
                     scene,
                     pose,
-                    |idx, rgb| {
-                        finish(idx, rgb, centers[idx][2], &mut out[3 * idx..3 * idx + 3]);
+                    row,
+                    |j, rgb| {
+                        let base = j * w;
+                        fin.row(
+                            base,
+                            rgb,
+                            &r2[base..base + w],
+                            &mut out[3 * base..3 * (base + w)],
+                        );
                     },
                 );
             }
             Some(m) => {
                 const STEPS: usize = 8;
-                self.acc.iter_mut().for_each(|a| *a = [0.0; 3]);
-                let w = 1.0 / STEPS as f32;
+                let acc = &mut self.acc;
+                acc.iter_mut().for_each(|a| *a = [0.0; 3]);
+                let wt = 1.0 / STEPS as f32;
                 for s in 0..STEPS {
                     let tau = ((s as f64 + 0.5) / STEPS as f64 - 0.5) * m.exposure_s;
                     let t = &m.twist;
@@ -1036,28 +1262,32 @@ impl Renderer {
                         Vector3::new(t[3], t[4], t[5]) * tau,
                     );
                     let p = pose * delta;
-                    let acc = &mut self.acc;
                     render_pass(
-                        &self.centers,
-                        &self.corners,
-                        self.pix,
+                        self.simd,
+                        rays,
+                        centers,
+                        corners,
+                        pix,
                         k,
                         scene,
                         &p,
-                        |idx, rgb| {
-                            let a = &mut acc[idx];
-                            a[0] += rgb[0] * w;
-                            a[1] += rgb[1] * w;
-                            a[2] += rgb[2] * w;
+                        row,
+                        |j, rgb| {
+                            for (a, c) in acc[j * w..(j + 1) * w].iter_mut().zip(rgb) {
+                                a[0] += c[0] * wt;
+                                a[1] += c[1] * wt;
+                                a[2] += c[2] * wt;
+                            }
                         },
                     );
                 }
-                for idx in 0..n {
-                    finish(
-                        idx,
-                        self.acc[idx],
-                        self.centers[idx][2],
-                        &mut out[3 * idx..3 * idx + 3],
+                for j in 0..k.height as usize {
+                    let base = j * w;
+                    fin.row(
+                        base,
+                        &acc[base..base + w],
+                        &r2[base..base + w],
+                        &mut out[3 * base..3 * (base + w)],
                     );
                 }
             }
@@ -1069,18 +1299,68 @@ impl Renderer {
     }
 }
 
-/// One pass over all pixels from one pose; `emit(pixel_index, linear_rgb)`.
+/// One pass over all pixels from one pose: each row's linear RGB is built
+/// in `row` and handed to `on_row(row_index, row)`.
+///
+/// Dispatches to a copy of [`render_pass_impl`] compiled for AVX2 where the
+/// CPU has it (floor without a branch, three-operand SIMD): the same IEEE
+/// operations in the same order (rustc never fuses a multiply and an add),
+/// so the pixels are bit-identical to the baseline x86-64 build.
 #[allow(clippy::too_many_arguments)]
 fn render_pass(
+    simd: bool,
+    rays: (&[f32], &[f32]),
     centers: &[[f32; 3]],
     corners: &[[f32; 2]],
     pix: f32,
     k: Intrinsics,
     scene: &Scene,
     pose: &Isometry3<f64>,
-    mut emit: impl FnMut(usize, [f32; 3]),
+    row: &mut [[f32; 3]],
+    on_row: impl FnMut(usize, &[[f32; 3]]),
+) {
+    #[cfg(target_arch = "x86_64")]
+    if simd && std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2 (checked just above).
+        unsafe { render_pass_avx2(rays, centers, corners, pix, k, scene, pose, row, on_row) };
+        return;
+    }
+    render_pass_impl::<false>(rays, centers, corners, pix, k, scene, pose, row, on_row);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn render_pass_avx2(
+    rays: (&[f32], &[f32]),
+    centers: &[[f32; 3]],
+    corners: &[[f32; 2]],
+    pix: f32,
+    k: Intrinsics,
+    scene: &Scene,
+    pose: &Isometry3<f64>,
+    row: &mut [[f32; 3]],
+    on_row: impl FnMut(usize, &[[f32; 3]]),
+) {
+    render_pass_impl::<true>(rays, centers, corners, pix, k, scene, pose, row, on_row);
+}
+
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn render_pass_impl<const AVX2: bool>(
+    rays: (&[f32], &[f32]),
+    centers: &[[f32; 3]],
+    corners: &[[f32; 2]],
+    pix: f32,
+    k: Intrinsics,
+    scene: &Scene,
+    pose: &Isometry3<f64>,
+    row: &mut [[f32; 3]],
+    mut on_row: impl FnMut(usize, &[[f32; 3]]),
 ) {
     let (w, h) = (k.width as usize, k.height as usize);
+    #[cfg_attr(not(target_arch = "x86_64"), allow(unused_variables))]
+    let (rx, ry) = rays;
     let r = pose.rotation.to_rotation_matrix();
     let m = r.matrix();
     let rm: [[f32; 3]; 3] = std::array::from_fn(|i| std::array::from_fn(|j| m[(i, j)] as f32));
@@ -1099,44 +1379,260 @@ fn render_pass(
         Some((cx + s * dx, cy + s * dy, s, dz))
     };
     const SUB: [f32; 4] = [0.125, 0.375, 0.625, 0.875];
+    /// Pixels per span: spans whose footprint on the table meets no shape
+    /// take the table-only path.
+    const SPAN: usize = 8;
+    let (mut xs, mut ys, mut fps) = ([0.0f32; SPAN], [0.0f32; SPAN], [0.0f32; SPAN]);
+    #[cfg(target_arch = "x86_64")]
+    let view = scene.table_view();
+    #[cfg(target_arch = "x86_64")]
+    let bag_view = scene.bag_view();
+    #[cfg(target_arch = "x86_64")]
+    let hit_pose = super::simd::HitPose {
+        rm,
+        c: [cx, cy, cz],
+        pix,
+    };
     for j in 0..h {
-        for i in 0..w {
-            let idx = j * w + i;
-            let c = centers[idx];
-            let Some((x, y, s, dz)) = hit(c[0], c[1]) else {
-                emit(idx, background);
-                continue;
+        for i0 in (0..w).step_by(SPAN) {
+            let n = SPAN.min(w - i0);
+            let mut area = Bbox {
+                x0: f32::INFINITY,
+                y0: f32::INFINITY,
+                x1: f32::NEG_INFINITY,
+                y1: f32::NEG_INFINITY,
             };
-            let len2 = c[0] * c[0] + c[1] * c[1] + 1.0;
-            let fp = s * pix * len2 / -dz;
-            let (rgb, near) = scene.sample(x, y, fp);
-            if near >= fp {
-                emit(idx, rgb);
+            let mut fp_max = 0.0f32;
+            let mut all_hit = true;
+            #[allow(unused_mut)]
+            let mut k_hit = 0;
+            #[cfg(target_arch = "x86_64")]
+            if AVX2 && cz > 0.0 {
+                while k_hit + 8 <= n {
+                    let b = j * w + i0 + k_hit;
+                    // SAFETY: AVX2 is true only in the copy of this loop that
+                    // `render_pass` runs after detecting AVX2; cz > 0.
+                    let (all, bb, fpm) = unsafe {
+                        super::simd::hit8(
+                            &hit_pose,
+                            &rx[b..b + 8],
+                            &ry[b..b + 8],
+                            &mut xs[k_hit..k_hit + 8],
+                            &mut ys[k_hit..k_hit + 8],
+                            &mut fps[k_hit..k_hit + 8],
+                        )
+                    };
+                    all_hit &= all;
+                    area.x0 = area.x0.min(bb[0]);
+                    area.y0 = area.y0.min(bb[1]);
+                    area.x1 = area.x1.max(bb[2]);
+                    area.y1 = area.y1.max(bb[3]);
+                    fp_max = fp_max.max(fpm);
+                    k_hit += 8;
+                }
+            }
+            for k in k_hit..n {
+                let c = centers[j * w + i0 + k];
+                match hit(c[0], c[1]) {
+                    Some((x, y, s, dz)) => {
+                        let len2 = c[0] * c[0] + c[1] * c[1] + 1.0;
+                        let fp = s * pix * len2 / -dz;
+                        (xs[k], ys[k], fps[k]) = (x, y, fp);
+                        // Plain compares: f32::min/max's NaN handling
+                        // cost a tenth of the frame here.
+                        if x < area.x0 {
+                            area.x0 = x;
+                        }
+                        if x > area.x1 {
+                            area.x1 = x;
+                        }
+                        if y < area.y0 {
+                            area.y0 = y;
+                        }
+                        if y > area.y1 {
+                            area.y1 = y;
+                        }
+                        if fp > fp_max {
+                            fp_max = fp;
+                        }
+                    }
+                    None => {
+                        (xs[k], ys[k], fps[k]) = (f32::NAN, f32::NAN, f32::NAN);
+                        all_hit = false;
+                    }
+                }
+            }
+            if all_hit && scene.only_table(&area, fp_max) {
+                #[allow(unused_mut)]
+                let mut k0 = 0;
+                #[cfg(target_arch = "x86_64")]
+                if AVX2 {
+                    while k0 + 8 <= n {
+                        let g =
+                            |a: &[f32; SPAN]| -> [f32; 8] { std::array::from_fn(|q| a[k0 + q]) };
+                        let mut rgb = [[0.0f32; 3]; 8];
+                        // SAFETY: AVX2 is true only in the copy of this loop
+                        // that `render_pass` runs after detecting AVX2.
+                        let done = unsafe {
+                            super::simd::table8(&view, &g(&xs), &g(&ys), &g(&fps), &mut rgb)
+                        };
+                        for (q, c) in rgb.iter().enumerate() {
+                            let k = k0 + q;
+                            let c = if done {
+                                *c
+                            } else {
+                                scene.sample_table(xs[k], ys[k], fps[k])
+                            };
+                            row[i0 + k] = c;
+                        }
+                        k0 += 8;
+                    }
+                }
+                for k in k0..n {
+                    row[i0 + k] = scene.sample_table(xs[k], ys[k], fps[k]);
+                }
                 continue;
             }
-            // Near an edge: 4 × 4 supersampling with rays interpolated
-            // between the pixel's corner rays.
-            let c00 = corners[j * (w + 1) + i];
-            let c10 = corners[j * (w + 1) + i + 1];
-            let c01 = corners[(j + 1) * (w + 1) + i];
-            let c11 = corners[(j + 1) * (w + 1) + i + 1];
-            let mut sum = [0.0f32; 3];
-            for b in SUB {
-                for a in SUB {
+            // Deep inside the tea bag, nothing on top: the bag kernel.
+            #[cfg(target_arch = "x86_64")]
+            if AVX2
+                && n == 8
+                && all_hit
+                && let Some(bv) = &bag_view
+                && scene.nothing_above(&area, fp_max)
+            {
+                let g = |a: &[f32; SPAN]| -> [f32; 8] { std::array::from_fn(|q| a[q]) };
+                let mut rgb = [[0.0f32; 3]; 8];
+                // SAFETY: AVX2 is true only in the copy of this loop that
+                // `render_pass` runs after detecting AVX2.
+                if unsafe {
+                    super::simd::bag8(
+                        &view,
+                        bv,
+                        scene.only_bag(&area, fp_max),
+                        false,
+                        &g(&xs),
+                        &g(&ys),
+                        &g(&fps),
+                        &mut rgb,
+                    )
+                } {
+                    row[i0..i0 + 8].copy_from_slice(&rgb);
+                    continue;
+                }
+            }
+            for k in 0..n {
+                let (x, y, fp) = (xs[k], ys[k], fps[k]);
+                let i = i0 + k;
+                if x.is_nan() {
+                    row[i] = background;
+                    continue;
+                }
+                let (rgb, near) = scene.sample(x, y, fp);
+                if near >= fp {
+                    row[i] = rgb;
+                    continue;
+                }
+                // Near an edge: 4 × 4 supersampling with rays interpolated
+                // between the pixel's corner rays.
+                let c00 = corners[j * (w + 1) + i];
+                let c10 = corners[j * (w + 1) + i + 1];
+                let c01 = corners[(j + 1) * (w + 1) + i];
+                let c11 = corners[(j + 1) * (w + 1) + i + 1];
+                // The sub-samples' table points (NaN where a ray misses).
+                let (mut sx, mut sy) = ([f32::NAN; 16], [f32::NAN; 16]);
+                let mut sub_area = Bbox {
+                    x0: f32::INFINITY,
+                    y0: f32::INFINITY,
+                    x1: f32::NEG_INFINITY,
+                    y1: f32::NEG_INFINITY,
+                };
+                let mut sub_all = true;
+                for (q, (b, a)) in SUB
+                    .iter()
+                    .flat_map(|b| SUB.iter().map(move |a| (*b, *a)))
+                    .enumerate()
+                {
                     let rx = (c00[0] * (1.0 - a) + c10[0] * a) * (1.0 - b)
                         + (c01[0] * (1.0 - a) + c11[0] * a) * b;
                     let ry = (c00[1] * (1.0 - a) + c10[1] * a) * (1.0 - b)
                         + (c01[1] * (1.0 - a) + c11[1] * a) * b;
-                    let col = match hit(rx, ry) {
-                        Some((x, y, _, _)) => scene.sample_at(x, y, fp * 0.25).0,
-                        None => background,
+                    match hit(rx, ry) {
+                        Some((x, y, _, _)) => {
+                            (sx[q], sy[q]) = (x, y);
+                            sub_area = sub_area.union(Bbox {
+                                x0: x,
+                                y0: y,
+                                x1: x,
+                                y1: y,
+                            });
+                        }
+                        None => sub_all = false,
+                    }
+                }
+                let fq = fp * 0.25;
+                let mut cols = [[0.0f32; 3]; 16];
+                #[allow(unused_mut)]
+                let mut done = false;
+                // On the tea bag's outline with nothing else near: the bag
+                // kernel, each lane bag or ring.
+                #[cfg(target_arch = "x86_64")]
+                if AVX2
+                    && sub_all
+                    && let Some(bv) = &bag_view
+                    && scene.nothing_above(&sub_area, fq)
+                    && scene.only_bag(&sub_area, fq)
+                {
+                    let h8 =
+                        |a: &[f32; 16], o: usize| -> [f32; 8] { std::array::from_fn(|q| a[o + q]) };
+                    let (mut lo, mut hi) = ([[0.0f32; 3]; 8], [[0.0f32; 3]; 8]);
+                    let f8 = [fq; 8];
+                    // SAFETY: AVX2 is true only in the copy of this loop that
+                    // `render_pass` runs after detecting AVX2.
+                    done = unsafe {
+                        super::simd::bag8(
+                            &view,
+                            bv,
+                            true,
+                            true,
+                            &h8(&sx, 0),
+                            &h8(&sy, 0),
+                            &f8,
+                            &mut lo,
+                        ) && super::simd::bag8(
+                            &view,
+                            bv,
+                            true,
+                            true,
+                            &h8(&sx, 8),
+                            &h8(&sy, 8),
+                            &f8,
+                            &mut hi,
+                        )
                     };
+                    if done {
+                        cols[..8].copy_from_slice(&lo);
+                        cols[8..].copy_from_slice(&hi);
+                    }
+                }
+                if !done {
+                    for (q, c) in cols.iter_mut().enumerate() {
+                        *c = if sx[q].is_nan() {
+                            background
+                        } else {
+                            scene.sample_at(sx[q], sy[q], fq).0
+                        };
+                    }
+                }
+                let mut sum = [0.0f32; 3];
+                for col in cols {
                     sum[0] += col[0];
                     sum[1] += col[1];
                     sum[2] += col[2];
                 }
+                row[i] = scale3(sum, 1.0 / 16.0);
             }
-            emit(idx, scale3(sum, 1.0 / 16.0));
         }
+        on_row(j, row);
     }
 }
