@@ -343,6 +343,11 @@ impl RunArgs {
             .run(until, &stop)
             .map_err(|e| Failure::Runtime(e.into()))?;
         println!("{}", summary.stats.report());
+        if let Some(e) = summary.final_true_error_px {
+            println!(
+                "sim: final true feature error {e:.3} px (exact projection at the true joints vs s*)"
+            );
+        }
         if !summary.final_servos.is_empty() {
             let goals: Vec<String> = summary
                 .final_servos

@@ -8,7 +8,7 @@
 
 use nalgebra::{Matrix3, Vector3};
 
-use super::{Config, Depth, DesiredFeatures, Gain, Interaction, Law};
+use super::{Config, Depth, DesiredFeatures, Gain, Interaction, Law, SimTarget};
 use crate::experiment::{ExperimentConfig, Target};
 use crate::ibvs::{
     self, ControllerConfig, Damping, DepthPolicy, FeatureSpace, InteractionVariant, Plane,
@@ -155,7 +155,8 @@ impl Config {
 impl Config {
     /// The simulated scene: the default (paper) scene, or the scene drawn
     /// from `seed` (textures, lighting, distractors, …), with the tea bag
-    /// where `[sim]` puts it so the arm's configured poses look at it.
+    /// where `[sim]` puts it so the arm's configured poses look at it, or
+    /// (`sim.target = "apriltags"`) the four tags centred there instead.
     pub fn sim_scene(&self, seed: Option<u64>) -> SceneParams {
         let mut scene = match seed {
             Some(seed) => SceneParams::random(seed, &Ranges::default()),
@@ -167,7 +168,11 @@ impl Config {
             bag.width = self.sim.tea_bag_size[1];
             bag.yaw = self.sim.tea_bag_yaw;
         }
-        scene
+        match self.sim.target {
+            SimTarget::TeaBag => scene,
+            // Centred and turned where the bag is (with_apriltags keeps them).
+            SimTarget::Apriltags => scene.with_apriltags(self.sim.tag_spacing, self.sim.tag_size),
+        }
     }
 
     /// The renderer's intrinsics at the detector's resolution.

@@ -22,12 +22,25 @@ pub enum DetectorKind {
     Onnx,
 }
 
+/// Method of the quad detector (`detector.quad_method`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum QuadMethod {
+    /// Region candidates, polygon fit, sub-pixel line refinement.
+    Robust,
+    /// The paper's auto-labeller: extreme edge points of line families
+    /// (assumes the bag's edges are the only edges in view).
+    ExtremeLines,
+}
+
 /// `[detector]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct DetectorConfig {
     /// "truth" (default, sim only), "quad", "apriltag" or "onnx".
     pub kind: DetectorKind,
+    /// With kind = "quad": "robust" (default) or "extreme-lines".
+    pub quad_method: QuadMethod,
     /// ONNX model file; required when kind = "onnx". Relative paths are
     /// relative to the working directory. Default absent.
     pub model: Option<PathBuf>,
@@ -46,6 +59,7 @@ impl Default for DetectorConfig {
     fn default() -> Self {
         DetectorConfig {
             kind: DetectorKind::Truth,
+            quad_method: QuadMethod::Robust,
             model: None,
             threads: 0,
             ort_library: None,

@@ -31,13 +31,13 @@ use serde::{Deserialize, Serialize};
 
 pub use camera::{CameraConfig, CameraSource, Crop, Intrinsics, PixelFormat};
 pub use convert::{ConvertError, to_isometry};
-pub use detector::{DetectorConfig, DetectorKind};
+pub use detector::{DetectorConfig, DetectorKind, QuadMethod};
 pub use error::{ConfigError, Invalid, Location};
 pub use ibvs::{AdaptiveGain, Depth, DesiredFeatures, Gain, IbvsConfig, Interaction, Law};
 pub use robot::{CameraMount, DhRow, MAX_VELOCITY_LIMIT, RobotConfig, Rotation};
 pub use runtime::{CtlConfig, LoopConfig, TelemetryConfig};
 pub use servo::{DYNAMIXEL_BAUDS, MAX_SERVO_ID, SafetyConfig, ServoBackend, ServoConfig};
-pub use sim::SimConfig;
+pub use sim::{SimConfig, SimTarget};
 
 /// The simulator config, embedded in the binary (`ibvsd run --sim`).
 pub const EMBEDDED_SIM_TOML: &str = include_str!("../../config/sim.toml");

@@ -3,8 +3,20 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::check::{Check, arr, in_range, per_joint, positive};
+use super::check::{Check, arr, ensure, in_range, per_joint, positive};
 use crate::servo::{JointVec, N_JOINTS};
+
+/// What the simulated camera looks at.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SimTarget {
+    /// The paper's tea bag; its corners are the features.
+    TeaBag,
+    /// Four tag36h11 tags (ids 0–3) at the corners of a square centred at
+    /// `tea_bag_centre`, turned by `tea_bag_yaw`; the tag centres are the
+    /// features (for `detector.kind = "apriltag"`).
+    Apriltags,
+}
 
 /// `[sim]`. Defaults are the paper's experiment.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -24,6 +36,16 @@ pub struct SimConfig {
     /// 0.05, −0.05, −0.10) = (0.10, 0.05, −0.45, 1.50).
     #[serde(deserialize_with = "per_joint")]
     pub q0: JointVec,
+    /// "tea-bag" (default) or "apriltags" (the four-tag scene).
+    pub target: SimTarget,
+    /// With target = "apriltags": distance between neighbouring tag
+    /// centres, m. Default 0.055: the four centres span a square about the
+    /// tea bag's size, so the paper's poses see it whole.
+    pub tag_spacing: f64,
+    /// With target = "apriltags": tag size across the black border, m
+    /// (must leave a gap: < tag_spacing). Default 0.025 (≈ 3 px per cell
+    /// at 320×180 from the paper's goal pose).
+    pub tag_size: f64,
     /// In lockstep, render (and detect) one frame every this many control
     /// cycles; 1 (default) gives fresh features every cycle, as in the
     /// paper's simulation.
@@ -39,6 +61,9 @@ impl Default for SimConfig {
             tea_bag_centre: [0.27, 0.0, 0.0],
             tea_bag_yaw: 0.0,
             q0: [0.10, 0.05, -0.45, 1.50],
+            target: SimTarget::TeaBag,
+            tag_spacing: 0.055,
+            tag_size: 0.025,
             render_every: 1,
             seed: 0,
         }
@@ -52,6 +77,21 @@ impl SimConfig {
         for (i, &c) in self.tea_bag_centre.iter().enumerate() {
             in_range(&format!("sim.tea_bag_centre[{i}]"), c, -2.0, 2.0)?;
         }
+        positive("sim.tag_spacing", self.tag_spacing, "m")?;
+        positive("sim.tag_size", self.tag_size, "m")?;
+        // A tag is 10 cells across its white border, 8 across the black one.
+        ensure(
+            self.tag_size * 1.25 < self.tag_spacing,
+            "sim.tag_size",
+            || {
+                format!(
+                    "tags of {} m (with their white border {} m) would touch at sim.tag_spacing = {} m",
+                    self.tag_size,
+                    self.tag_size * 1.25,
+                    self.tag_spacing
+                )
+            },
+        )?;
         super::ibvs::check_within_limits("sim.q0", &self.q0, limits)?;
         in_range("sim.render_every", self.render_every, 1, 100_000)?;
         in_range("sim.seed", self.seed, 0, i64::MAX as u64)

@@ -8,6 +8,7 @@
 
 pub mod bench;
 mod stamp_camera;
+mod true_error;
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -18,11 +19,14 @@ use ibvs_sim::servos::{ChainConfig, MockChain, ServoSnapshot};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 
 pub use stamp_camera::StampCamera;
+pub use true_error::TrueError;
 
 use crate::camera::Camera;
 use crate::camera::sim::{SimCamera, SimCameraConfig};
 use crate::clock::{Clock, MonotonicClock, StepClock};
-use crate::config::{Config, ConvertError, DesiredFeatures, DetectorKind, ServoBackend};
+use crate::config::{
+    Config, ConvertError, DesiredFeatures, DetectorKind, QuadMethod, ServoBackend, SimTarget,
+};
 use crate::control::LoopBus;
 use crate::control::features::FeatureTracker;
 use crate::control::stats::LoopStats;
@@ -30,7 +34,9 @@ use crate::control::vision::{self, VisionPipeline, VisionThread};
 use crate::control::{ControlLoop, LoopParts, LoopSettings, StopAfter, rt};
 use crate::ctl::CtlServer;
 use crate::detect::KeypointDetector;
+use crate::detect::apriltag::{AprilTagConfig, AprilTagDetector};
 use crate::detect::onnx::{OnnxConfig, OnnxDetector};
+use crate::detect::quad::{QuadConfig, QuadDetector};
 use crate::detect::truth::{self, TruthDetector, TruthFaults, TruthTarget};
 use crate::ibvs::{Controller, Goal, IbvsError};
 use crate::mailbox::mailbox;
@@ -99,6 +105,10 @@ pub struct RunSummary {
     pub final_servos: Vec<ServoSnapshot>,
     /// Vision frames processed.
     pub frames: u64,
+    /// Sim only: the true feature error at the stop, px at the detector's
+    /// resolution (exact projection at the mock's true joints vs s*);
+    /// `None` outside sim or with the target out of view.
+    pub final_true_error_px: Option<f64>,
 }
 
 /// The assembled daemon.
@@ -112,6 +122,7 @@ pub struct Daemon {
     truth_faults: Option<TruthFaults>,
     ctl_server: Option<CtlServer>,
     loop_cfg: crate::config::LoopConfig,
+    true_error: Option<TrueError>,
 }
 
 impl std::fmt::Debug for Daemon {
@@ -123,11 +134,17 @@ impl std::fmt::Debug for Daemon {
     }
 }
 
-/// The sim scene's target as the truth detector sees it.
+/// The sim scene's target as the truth detector sees it: the tea bag's
+/// corners, or (`sim.target = "apriltags"`) the four tag centres, which
+/// form a square of side `sim.tag_spacing` centred where the bag would be.
 pub fn sim_target(cfg: &Config) -> TruthTarget {
+    let size = match cfg.sim.target {
+        SimTarget::TeaBag => cfg.sim.tea_bag_size,
+        SimTarget::Apriltags => [cfg.sim.tag_spacing; 2],
+    };
     TruthTarget {
         centre: cfg.sim.tea_bag_centre,
-        size: cfg.sim.tea_bag_size,
+        size,
         yaw: cfg.sim.tea_bag_yaw,
     }
 }
@@ -140,16 +157,11 @@ pub fn sim_camera(
     arm: crate::kinematics::Arm<4>,
     clock: Arc<dyn Clock>,
 ) -> Result<SimCamera, DaemonError> {
-    use ibvs_sim::render::{Intrinsics as RenderK, SceneParams, Target};
+    use ibvs_sim::render::Intrinsics as RenderK;
     let k = cfg.detector_intrinsics()?;
-    let mut scene = SceneParams::default_scene();
+    // The paper's scene with `[sim]`'s target (tea bag or four tags).
+    let mut scene = cfg.sim_scene(None);
     scene.seed = cfg.sim.seed;
-    if let Target::TeaBag(b) = &mut scene.target {
-        b.center = [cfg.sim.tea_bag_centre[0], cfg.sim.tea_bag_centre[1]];
-        b.yaw = cfg.sim.tea_bag_yaw;
-        b.length = cfg.sim.tea_bag_size[0];
-        b.width = cfg.sim.tea_bag_size[1];
-    }
     let config = SimCameraConfig {
         intrinsics: RenderK {
             fx: k.fx,
@@ -200,9 +212,32 @@ fn image_camera(
                 .map_err(|e| DaemonError::Unsupported(e.to_string()))?;
             Ok(Box::new(cam))
         }
-        (source, _) => Err(DaemonError::Unsupported(format!(
-            "camera.source = {source:?} is not available here (sim needs --sim; no V4L2 source in this build)"
-        ))),
+        (CameraSource::V4l2, _) => {
+            use crate::camera::v4l2::{PixelFormat as V4l2Format, V4l2Camera, V4l2Config};
+            let c = &cfg.camera;
+            let v = V4l2Config {
+                device: c.device.clone(),
+                width: c.width,
+                height: c.height,
+                format: match c.pixel_format {
+                    crate::config::PixelFormat::Yuyv => V4l2Format::Yuyv,
+                    crate::config::PixelFormat::Mjpeg => V4l2Format::Mjpeg,
+                },
+                fps: c.frame_rate,
+                left_half: c.crop == crate::config::Crop::LeftHalf,
+                output_size: None,
+                timeout: Duration::from_millis(u64::from(c.timeout_ms)),
+                buffers: 4,
+            };
+            // CameraError::Open names the device path.
+            let cam = V4l2Camera::open(&v).map_err(|e| {
+                DaemonError::Unsupported(format!("camera.device {}: {e}", c.device.display()))
+            })?;
+            Ok(Box::new(cam))
+        }
+        (CameraSource::Sim, None) => Err(DaemonError::Unsupported(
+            "camera.source = \"sim\" needs the simulator (--sim)".into(),
+        )),
     }
 }
 
@@ -280,47 +315,64 @@ impl Daemon {
         let (writer, reader) = mailbox(None);
         let frame_period = (!opts.lockstep)
             .then(|| Duration::from_secs_f64(1.0 / f64::from(cfg.camera.frame_rate.max(1))));
-        let (detector, camera, truth_faults): (Box<dyn KeypointDetector>, _, _) = match cfg
-            .detector
-            .kind
-        {
-            DetectorKind::Truth => {
-                let chain = chain.as_ref().ok_or_else(|| {
-                    DaemonError::Unsupported(
-                        "detector.kind = \"truth\" needs the simulator (--sim)".into(),
+        let (detector, camera, truth_faults): (Box<dyn KeypointDetector>, _, _) =
+            match cfg.detector.kind {
+                DetectorKind::Truth => {
+                    let chain = chain.as_ref().ok_or_else(|| {
+                        DaemonError::Unsupported(
+                            "detector.kind = \"truth\" needs the simulator (--sim)".into(),
+                        )
+                    })?;
+                    let d = TruthDetector::new(chain.arm(), arm, k, target);
+                    let f = d.faults();
+                    let cam: Box<dyn Camera> = if opts.render {
+                        Box::new(sim_camera(cfg, chain, arm, clock.clone())?)
+                    } else {
+                        Box::new(StampCamera::new(
+                            clock.clone(),
+                            [k.width, k.height],
+                            frame_period,
+                        ))
+                    };
+                    (Box::new(d), cam, Some(f))
+                }
+                DetectorKind::Onnx => {
+                    let onnx = OnnxConfig::from_detector_config(&cfg.detector)
+                        .and_then(|c| OnnxDetector::load(&c))
+                        .map_err(|e| DaemonError::Unsupported(e.to_string()))?;
+                    (
+                        Box::new(onnx),
+                        image_camera(cfg, chain.as_ref(), arm, &clock)?,
+                        None,
                     )
-                })?;
-                let d = TruthDetector::new(chain.arm(), arm, k, target);
-                let f = d.faults();
-                let cam: Box<dyn Camera> = if opts.render {
-                    Box::new(sim_camera(cfg, chain, arm, clock.clone())?)
-                } else {
-                    Box::new(StampCamera::new(
-                        clock.clone(),
-                        [k.width, k.height],
-                        frame_period,
-                    ))
-                };
-                (Box::new(d), cam, Some(f))
-            }
-            DetectorKind::Onnx => {
-                let onnx = OnnxConfig::from_detector_config(&cfg.detector)
-                    .and_then(|c| OnnxDetector::load(&c))
-                    .map_err(|e| DaemonError::Unsupported(e.to_string()))?;
-                (
-                    Box::new(onnx),
-                    image_camera(cfg, chain.as_ref(), arm, &clock)?,
-                    None,
-                )
-            }
-            other => {
-                // Glue point for the classical detectors (quad, apriltag):
-                // same shape as the onnx arm, with `image_camera`.
-                return Err(DaemonError::Unsupported(format!(
-                    "detector.kind = {other:?} is not wired into `run` in this build (truth, onnx)"
-                )));
-            }
-        };
+                }
+                DetectorKind::Quad => {
+                    let method = match cfg.detector.quad_method {
+                        QuadMethod::Robust => crate::detect::quad::QuadMethod::Robust,
+                        QuadMethod::ExtremeLines => crate::detect::quad::QuadMethod::ExtremeLines,
+                    };
+                    let quad = QuadDetector::new(QuadConfig::with_method(method))
+                        .map_err(|e| DaemonError::Unsupported(e.to_string()))?;
+                    (
+                        Box::new(quad),
+                        image_camera(cfg, chain.as_ref(), arm, &clock)?,
+                        None,
+                    )
+                }
+                DetectorKind::Apriltag => {
+                    // Ids 0–3: the four tags of the sim's four-tag scene.
+                    let tags = AprilTagDetector::new(AprilTagConfig::default())
+                        .map_err(|e| DaemonError::Unsupported(e.to_string()))?;
+                    (
+                        Box::new(tags),
+                        image_camera(cfg, chain.as_ref(), arm, &clock)?,
+                        None,
+                    )
+                }
+            };
+        let true_error = chain
+            .as_ref()
+            .map(|c| TrueError::new(c.arm(), arm, k, target));
         let mut pipeline = VisionPipeline::new(camera, detector, writer);
         pipeline.set_busy_work(opts.vision_load);
         let vision_flags = pipeline.flags();
@@ -430,6 +482,7 @@ impl Daemon {
             truth_faults,
             ctl_server,
             loop_cfg: cfg.control_loop.clone(),
+            true_error,
         })
     }
 
@@ -446,6 +499,21 @@ impl Daemon {
     /// The operator socket, when it is open.
     pub fn ctl_socket(&self) -> Option<&std::path::Path> {
         self.ctl_server.as_ref().map(CtlServer::socket_path)
+    }
+
+    /// Sim only: the true feature error now (px at the detector's
+    /// resolution): the target projected exactly at the mock arm's true
+    /// joints against the current s*, whatever the detector reports.
+    pub fn true_error_px(&self) -> Option<f64> {
+        self.true_error
+            .as_ref()?
+            .error_px(&self.control.goal().s_star)
+    }
+
+    /// Sim only: the true-error probe (exact target corners at the true
+    /// joints).
+    pub fn true_error(&self) -> Option<&TrueError> {
+        self.true_error.as_ref()
     }
 
     /// The shared clock.
@@ -484,6 +552,7 @@ impl Daemon {
             stats: self.control.stats().clone(),
             final_servos: self.servo_snapshots(),
             frames,
+            final_true_error_px: self.true_error_px(),
         })
     }
 }
