@@ -449,3 +449,67 @@ fn simd_and_scalar_paths_agree_bit_for_bit() {
     }
     assert!(checked >= 10);
 }
+
+/// Threaded rendering splits the rows among threads; every pixel (its
+/// noise keyed by its image index, motion blur, distortion, JPEG) must come
+/// out exactly as on one thread, for 2 and 3 threads and at both sizes.
+#[test]
+fn threaded_and_single_threaded_agree_bit_for_bit() {
+    use ibvs_sim::render::testset;
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let images = testset::load(&root.join("testsets/v1.json")).expect("load spec");
+    let mut checked = 0;
+    let mut jpeg = 0;
+    for (n, t) in images.iter().step_by(41).take(12).enumerate() {
+        // Mostly 320 × 180; one 1280 × 720 frame (720 = 90 chunks of 8 rows).
+        let k = if n == 5 {
+            Intrinsics::zed_mini_720p()
+        } else {
+            Intrinsics::zed_mini_320x180()
+        };
+        let mut params = t.scene_params();
+        if n % 4 == 3 {
+            params.sensor.jpeg_quality = Some(60);
+        }
+        jpeg += usize::from(params.sensor.jpeg_quality.is_some());
+        let scene = Scene::new(&params).expect("scene");
+        let dist = if n % 3 == 1 {
+            Distortion {
+                k1: -0.12,
+                k2: 0.03,
+                ..Default::default()
+            }
+        } else {
+            Distortion::default()
+        };
+        let opts = FrameOptions {
+            frame_index: 7 + n as u64,
+            motion: (n % 2 == 0).then_some(Motion {
+                twist: [0.04, -0.02, 0.01, 0.1, -0.05, 0.4],
+                exposure_s: 0.015,
+            }),
+        };
+        let len = 3 * k.width as usize * k.height as usize;
+        let mut one = Renderer::new(k, dist).unwrap();
+        assert_eq!(one.threads(), 1, "single-threaded by default");
+        let mut want = vec![0u8; len];
+        let gt1 = one.render(&scene, &t.pose(), &opts, &mut want).unwrap();
+        for threads in [2, 3] {
+            let mut many = Renderer::new(k, dist).unwrap();
+            many.set_threads(threads);
+            assert_eq!(many.threads(), threads);
+            // Twice into a dirty buffer: nothing from the previous frame
+            // (or the buffer's old contents) may leak through.
+            let mut got = vec![0xA5u8; len];
+            for _ in 0..2 {
+                let gt = many.render(&scene, &t.pose(), &opts, &mut got).unwrap();
+                assert_eq!(gt, gt1, "{}: ground truth", t.id);
+                let diff = want.iter().zip(&got).filter(|(x, y)| x != y).count();
+                assert_eq!(diff, 0, "{} ({threads} threads): {diff} bytes differ", t.id);
+            }
+        }
+        checked += 1;
+    }
+    assert!(checked >= 10);
+    assert!(jpeg >= 2, "the JPEG stage is covered");
+}

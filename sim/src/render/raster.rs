@@ -1036,6 +1036,9 @@ pub struct Renderer {
     /// Use the SIMD kernels where the CPU has them (default; tests compare
     /// against the scalar path).
     simd: bool,
+    /// One row scratch buffer per extra render thread (empty: render on
+    /// the calling thread only).
+    spare_rows: Vec<Vec<[f32; 3]>>,
 }
 
 /// The sensor stage: vignetting, noise, sRGB response, for one frame.
@@ -1165,6 +1168,7 @@ impl Renderer {
             lut: srgb_lut(),
             lut32: srgb_lut().into_iter().map(i32::from).collect(),
             simd: true,
+            spare_rows: Vec::new(),
         })
     }
 
@@ -1197,6 +1201,10 @@ impl Renderer {
     /// Render `scene` from `pose` (camera frame in the world: z forward,
     /// x right, y down) into `out`, tightly packed RGB8 of W × H. Returns
     /// the ground truth (at the mid-exposure pose).
+    ///
+    /// With [`Renderer::set_threads`] above 1 the rows are shared out in
+    /// chunks among that many threads; the image is bit-identical to the
+    /// single-threaded one.
     pub fn render(
         &mut self,
         scene: &Scene,
@@ -1213,67 +1221,153 @@ impl Renderer {
             });
         }
         let sensor = &scene.params.sensor;
-        let fin = Finish {
-            vig: scene.params.lighting.vignetting,
-            noise_seed: hash64(scene.params.seed ^ hash64(opts.frame_index ^ 0x5E45)),
-            read_noise: sensor.read_noise,
-            shot_noise: sensor.shot_noise,
-            lut: &self.lut,
-            lut32: &self.lut32,
+        const STEPS: usize = 8;
+        // Sub-exposure poses for motion blur, computed once per frame so
+        // every band integrates exactly the same ones.
+        let blur = opts.motion.map(|m| {
+            let poses: [Isometry3<f64>; STEPS] = std::array::from_fn(|s| {
+                let tau = ((s as f64 + 0.5) / STEPS as f64 - 0.5) * m.exposure_s;
+                let t = &m.twist;
+                let delta = Isometry3::new(
+                    Vector3::new(t[0], t[1], t[2]) * tau,
+                    Vector3::new(t[3], t[4], t[5]) * tau,
+                );
+                pose * delta
+            });
+            poses
+        });
+        let frame = FrameJob {
+            fin: Finish {
+                vig: scene.params.lighting.vignetting,
+                noise_seed: hash64(scene.params.seed ^ hash64(opts.frame_index ^ 0x5E45)),
+                read_noise: sensor.read_noise,
+                shot_noise: sensor.shot_noise,
+                lut: &self.lut,
+                lut32: &self.lut32,
+                simd: self.simd,
+            },
             simd: self.simd,
+            rays: (&self.rx, &self.ry),
+            centers: &self.centers,
+            corners: &self.corners,
+            pix: self.pix,
+            r2: &self.r2,
+            k,
+            scene,
+            pose,
+            blur: blur.as_ref(),
+            jpeg: sensor.jpeg_quality,
         };
-        let w = k.width as usize;
-        let (centers, corners, pix, r2) = (&self.centers, &self.corners, self.pix, &self.r2);
-        let rays = (&self.rx[..], &self.ry[..]);
-        let row = &mut self.row;
-        match opts.motion {
+        let h = k.height as usize;
+        let (row, acc) = (&mut self.row, &mut self.acc);
+        if self.spare_rows.is_empty() {
+            frame.band(0..h, row, acc, out);
+        } else {
+            frame.threaded(row, &mut self.spare_rows, acc, out);
+        }
+        Ok(self.ground_truth(scene, pose))
+    }
+
+    /// Render with `n` threads (the calling one and `n − 1` others spawned
+    /// per frame in a [`std::thread::scope`]); 0 counts as 1. The default is
+    /// 1, so a caller that does not ask gets no extra threads. Allocates the
+    /// extra threads' row buffers here, not per frame (spawning a thread
+    /// still costs std's own small allocations and tens of µs).
+    pub fn set_threads(&mut self, n: usize) {
+        let w = self.model.intrinsics.width as usize;
+        self.spare_rows
+            .resize_with(n.max(1) - 1, || vec![[0.0; 3]; w]);
+    }
+
+    /// How many threads [`Renderer::render`] uses.
+    pub fn threads(&self) -> usize {
+        self.spare_rows.len() + 1
+    }
+}
+
+/// Rows per work chunk in the threaded path. A multiple of 8 so the JPEG
+/// stage's 8 × 8 blocks (and its 2 × 2 chroma cells) never straddle two
+/// chunks, which keeps the threaded image bit-identical; small enough that
+/// the threads finish together although some rows (edges, the tag) cost
+/// much more than others.
+const CHUNK_ROWS: usize = 8;
+
+/// Everything one frame's rows need, shared read-only by the threads.
+struct FrameJob<'a> {
+    fin: Finish<'a>,
+    simd: bool,
+    rays: (&'a [f32], &'a [f32]),
+    centers: &'a [[f32; 3]],
+    corners: &'a [[f32; 2]],
+    pix: f32,
+    r2: &'a [f32],
+    k: Intrinsics,
+    scene: &'a Scene,
+    pose: &'a Isometry3<f64>,
+    /// The sub-exposure poses when the frame has motion blur.
+    blur: Option<&'a [Isometry3<f64>; 8]>,
+    jpeg: Option<u8>,
+}
+
+impl FrameJob<'_> {
+    /// Render image rows `rows` into `out` (those rows' RGB8 only) using
+    /// `acc` (those rows' accumulator) and the one-row scratch `row`.
+    /// Every pixel depends only on its own position, so any split of the
+    /// rows gives the same bytes.
+    fn band(
+        &self,
+        rows: std::ops::Range<usize>,
+        row: &mut [[f32; 3]],
+        acc: &mut [[f32; 3]],
+        out: &mut [u8],
+    ) {
+        let w = self.k.width as usize;
+        let j0 = rows.start;
+        let nrows = rows.len();
+        match self.blur {
             None => {
                 render_pass(
                     self.simd,
-                    rays,
-                    centers,
-                    corners,
-                    pix,
-                    k,
-                    scene,
-                    pose,
+                    self.rays,
+                    self.centers,
+                    self.corners,
+                    self.pix,
+                    self.k,
+                    self.scene,
+                    self.pose,
+                    rows,
                     row,
                     |j, rgb| {
                         let base = j * w;
-                        fin.row(
+                        let o = (j - j0) * w;
+                        self.fin.row(
                             base,
                             rgb,
-                            &r2[base..base + w],
-                            &mut out[3 * base..3 * (base + w)],
+                            &self.r2[base..base + w],
+                            &mut out[3 * o..3 * (o + w)],
                         );
                     },
                 );
             }
-            Some(m) => {
-                const STEPS: usize = 8;
-                let acc = &mut self.acc;
+            Some(poses) => {
+                let acc = &mut acc[..nrows * w];
                 acc.iter_mut().for_each(|a| *a = [0.0; 3]);
-                let wt = 1.0 / STEPS as f32;
-                for s in 0..STEPS {
-                    let tau = ((s as f64 + 0.5) / STEPS as f64 - 0.5) * m.exposure_s;
-                    let t = &m.twist;
-                    let delta = Isometry3::new(
-                        Vector3::new(t[0], t[1], t[2]) * tau,
-                        Vector3::new(t[3], t[4], t[5]) * tau,
-                    );
-                    let p = pose * delta;
+                let wt = 1.0 / poses.len() as f32;
+                for p in poses {
                     render_pass(
                         self.simd,
-                        rays,
-                        centers,
-                        corners,
-                        pix,
-                        k,
-                        scene,
-                        &p,
+                        self.rays,
+                        self.centers,
+                        self.corners,
+                        self.pix,
+                        self.k,
+                        self.scene,
+                        p,
+                        rows.clone(),
                         row,
                         |j, rgb| {
-                            for (a, c) in acc[j * w..(j + 1) * w].iter_mut().zip(rgb) {
+                            let o = (j - j0) * w;
+                            for (a, c) in acc[o..o + w].iter_mut().zip(rgb) {
                                 a[0] += c[0] * wt;
                                 a[1] += c[1] * wt;
                                 a[2] += c[2] * wt;
@@ -1281,21 +1375,60 @@ impl Renderer {
                         },
                     );
                 }
-                for j in 0..k.height as usize {
-                    let base = j * w;
-                    fin.row(
+                for r in 0..nrows {
+                    let (base, o) = ((j0 + r) * w, r * w);
+                    self.fin.row(
                         base,
-                        &acc[base..base + w],
-                        &r2[base..base + w],
-                        &mut out[3 * base..3 * (base + w)],
+                        &acc[o..o + w],
+                        &self.r2[base..base + w],
+                        &mut out[3 * o..3 * (o + w)],
                     );
                 }
             }
         }
-        if let Some(q) = sensor.jpeg_quality {
-            super::jpeg::quantise(out, k.width as usize, k.height as usize, q);
+        if let Some(q) = self.jpeg {
+            super::jpeg::quantise(&mut out[..3 * nrows * w], w, nrows, q);
         }
-        Ok(self.ground_truth(scene, pose))
+    }
+
+    /// All rows, in chunks of [`CHUNK_ROWS`] handed out from one shared
+    /// iterator to the calling thread (scratch `row`) and one spawned
+    /// thread per entry of `spare_rows`. Each chunk is a disjoint
+    /// `chunks_mut` slice of `out` and `acc`, so no two threads ever touch
+    /// the same bytes.
+    fn threaded(
+        &self,
+        row: &mut [[f32; 3]],
+        spare_rows: &mut [Vec<[f32; 3]>],
+        acc: &mut [[f32; 3]],
+        out: &mut [u8],
+    ) {
+        let w = self.k.width as usize;
+        let work = std::sync::Mutex::new(
+            out.chunks_mut(3 * w * CHUNK_ROWS)
+                .zip(acc.chunks_mut(w * CHUNK_ROWS))
+                .enumerate(),
+        );
+        let worker = |row: &mut [[f32; 3]]| {
+            loop {
+                // A poisoned lock means another worker panicked; the scope
+                // re-raises that panic, so just keep the iterator going.
+                let next = work
+                    .lock()
+                    .unwrap_or_else(std::sync::PoisonError::into_inner)
+                    .next();
+                let Some((c, (o, a))) = next else { break };
+                let j0 = c * CHUNK_ROWS;
+                self.band(j0..j0 + o.len() / (3 * w), row, a, o);
+            }
+        };
+        let worker = &worker;
+        std::thread::scope(|s| {
+            for r in spare_rows.iter_mut() {
+                s.spawn(move || worker(r));
+            }
+            worker(row);
+        });
     }
 }
 
@@ -1316,16 +1449,23 @@ fn render_pass(
     k: Intrinsics,
     scene: &Scene,
     pose: &Isometry3<f64>,
+    rows: std::ops::Range<usize>,
     row: &mut [[f32; 3]],
     on_row: impl FnMut(usize, &[[f32; 3]]),
 ) {
     #[cfg(target_arch = "x86_64")]
     if simd && std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU supports AVX2 (checked just above).
-        unsafe { render_pass_avx2(rays, centers, corners, pix, k, scene, pose, row, on_row) };
+        unsafe {
+            render_pass_avx2(
+                rays, centers, corners, pix, k, scene, pose, rows, row, on_row,
+            )
+        };
         return;
     }
-    render_pass_impl::<false>(rays, centers, corners, pix, k, scene, pose, row, on_row);
+    render_pass_impl::<false>(
+        rays, centers, corners, pix, k, scene, pose, rows, row, on_row,
+    );
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -1339,10 +1479,13 @@ unsafe fn render_pass_avx2(
     k: Intrinsics,
     scene: &Scene,
     pose: &Isometry3<f64>,
+    rows: std::ops::Range<usize>,
     row: &mut [[f32; 3]],
     on_row: impl FnMut(usize, &[[f32; 3]]),
 ) {
-    render_pass_impl::<true>(rays, centers, corners, pix, k, scene, pose, row, on_row);
+    render_pass_impl::<true>(
+        rays, centers, corners, pix, k, scene, pose, rows, row, on_row,
+    );
 }
 
 #[inline(always)]
@@ -1355,10 +1498,11 @@ fn render_pass_impl<const AVX2: bool>(
     k: Intrinsics,
     scene: &Scene,
     pose: &Isometry3<f64>,
+    rows: std::ops::Range<usize>,
     row: &mut [[f32; 3]],
     mut on_row: impl FnMut(usize, &[[f32; 3]]),
 ) {
-    let (w, h) = (k.width as usize, k.height as usize);
+    let w = k.width as usize;
     #[cfg_attr(not(target_arch = "x86_64"), allow(unused_variables))]
     let (rx, ry) = rays;
     let r = pose.rotation.to_rotation_matrix();
@@ -1393,7 +1537,7 @@ fn render_pass_impl<const AVX2: bool>(
         c: [cx, cy, cz],
         pix,
     };
-    for j in 0..h {
+    for j in rows {
         for i0 in (0..w).step_by(SPAN) {
             let n = SPAN.min(w - i0);
             let mut area = Bbox {
