@@ -30,6 +30,13 @@ pub struct SimConfig {
     pub render_every: u32,
     /// Seed of every random choice in the sim (noise, faults). Default 0.
     pub seed: u64,
+    /// iceoryx2 service on which a mock chain running as its own process
+    /// (`ibvs-sim servos --arm-service NAME`) publishes the arm's true
+    /// joint state. Used when `detector.kind = "truth"` without `--sim`
+    /// (`servo.backend = "serial"` on the mock's `--link` path): the truth
+    /// detector must see where the arm really is, not what the bus says.
+    /// Default `"ibvs-sim/arm"` (the mock's default).
+    pub arm_service: String,
 }
 
 impl Default for SimConfig {
@@ -41,6 +48,7 @@ impl Default for SimConfig {
             q0: [0.10, 0.05, -0.45, 1.50],
             render_every: 1,
             seed: 0,
+            arm_service: ibvs_sim::arm_service::DEFAULT_SERVICE.to_owned(),
         }
     }
 }
@@ -54,6 +62,13 @@ impl SimConfig {
         }
         super::ibvs::check_within_limits("sim.q0", &self.q0, limits)?;
         in_range("sim.render_every", self.render_every, 1, 100_000)?;
-        in_range("sim.seed", self.seed, 0, i64::MAX as u64)
+        in_range("sim.seed", self.seed, 0, i64::MAX as u64)?;
+        if self.arm_service.is_empty() {
+            return Err(super::error::Invalid::new(
+                "sim.arm_service",
+                "must not be empty (an iceoryx2 service name)".to_owned(),
+            ));
+        }
+        Ok(())
     }
 }

@@ -4,7 +4,9 @@
 //! `--sim` starts the mock servo chain in-process on a pseudo-terminal,
 //! reading the daemon's own clock (stepped in `--lockstep`), and opens it
 //! with the real [`DynamixelBus`]: the driver's bytes go over a real pty to
-//! the mock. The truth detector reads the mock arm's true joint state.
+//! the mock. The truth detector reads the mock arm's true joint state: in
+//! process with `--sim`, else over iceoryx2 (`sim.arm_service`) from a mock
+//! running as its own process (`ibvs-sim servos`).
 
 pub mod bench;
 mod stamp_camera;
@@ -67,6 +69,9 @@ pub enum DaemonError {
     /// The operator socket could not be opened.
     #[error("operator socket: {0}")]
     Ctl(#[from] crate::ctl::CtlError),
+    /// The external mock's arm state service failed.
+    #[error(transparent)]
+    ArmService(#[from] ibvs_sim::arm_service::ArmServiceError),
     /// The goal cannot be computed.
     #[error("goal: {0}")]
     Goal(String),
@@ -206,6 +211,25 @@ fn image_camera(
     }
 }
 
+/// How long `build` waits for the external mock's first arm sample (it
+/// publishes about every millisecond once running).
+const REMOTE_ARM_WAIT: Duration = Duration::from_secs(5);
+
+/// The true arm state of a mock chain running as its own process
+/// (`ibvs-sim servos`), read from its iceoryx2 arm service. Waits for the
+/// first sample so a missing mock is a clear start-up error, not a stream
+/// of detector errors.
+fn remote_arm(service: &str) -> Result<Arc<dyn ibvs_sim::servos::ArmState>, DaemonError> {
+    let remote = ibvs_sim::arm_service::RemoteArm::open(service)?;
+    remote.wait_for(0, REMOTE_ARM_WAIT).map_err(|e| {
+        DaemonError::Unsupported(format!(
+            "detector.kind = \"truth\" without --sim reads the true arm state of an \
+             external mock (`ibvs-sim servos --arm-service {service}`, key sim.arm_service): {e}"
+        ))
+    })?;
+    Ok(Arc::new(remote))
+}
+
 /// States queued for the telemetry thread (over a second at 200 Hz).
 const TELEMETRY_QUEUE: usize = 256;
 
@@ -285,14 +309,13 @@ impl Daemon {
             .kind
         {
             DetectorKind::Truth => {
-                let chain = chain.as_ref().ok_or_else(|| {
-                    DaemonError::Unsupported(
-                        "detector.kind = \"truth\" needs the simulator (--sim)".into(),
-                    )
-                })?;
-                let d = TruthDetector::new(chain.arm(), arm, k, target);
+                let arm_state = match &chain {
+                    Some(chain) => chain.arm(),
+                    None => remote_arm(&cfg.sim.arm_service)?,
+                };
+                let d = TruthDetector::new(arm_state, arm, k, target);
                 let f = d.faults();
-                let cam: Box<dyn Camera> = if opts.render {
+                let cam: Box<dyn Camera> = if let (true, Some(chain)) = (opts.render, &chain) {
                     Box::new(sim_camera(cfg, chain, arm, clock.clone())?)
                 } else {
                     Box::new(StampCamera::new(
