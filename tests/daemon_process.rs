@@ -145,11 +145,11 @@ fn spawn_mock(dir: &Path, arm_service: &str, q0: &[f64; 4]) -> Mock {
 }
 
 /// The embedded sim config made tolerant of the noisy VM (1 s watchdog,
-/// 50 bus errors, 20 ms reply deadline), with this test's names.
+/// 50 bus errors, reply deadline just under the 5 ms period), with this test's names.
 fn base_config(dir: &Path, tag: &str) -> Config {
     let mut cfg = Config::embedded_sim().unwrap();
     cfg.servo.bus_watchdog_ms = 1000;
-    cfg.servo.cycle_deadline_us = 20_000;
+    cfg.servo.cycle_deadline_us = 4_500;
     cfg.safety.max_bus_errors = 50;
     cfg.telemetry.enabled = true;
     cfg.telemetry.service = service(&format!("{tag}/state"));
