@@ -156,10 +156,16 @@ impl Config {
         self.ctl.validate()?;
         self.sim.validate(limits)?;
         check::ensure(
-            self.camera.source != CameraSource::Sim || self.servo.backend == ServoBackend::Sim,
+            // With the truth detector and an external mock (`ibvs-sim
+            // servos`), the true pose comes over `sim.arm_service` and the
+            // frames are only time stamps: no in-process chain is needed.
+            self.camera.source != CameraSource::Sim
+                || self.servo.backend == ServoBackend::Sim
+                || self.detector.kind == DetectorKind::Truth,
             "camera.source",
             || {
-                "\"sim\" renders from the mock arm's true pose: it needs servo.backend = \"sim\""
+                "\"sim\" renders from the mock arm's true pose: it needs servo.backend = \"sim\" \
+                 (or detector.kind = \"truth\" with an external mock on sim.arm_service)"
                     .into()
             },
         )
