@@ -422,10 +422,14 @@ fn detector_rules() {
         "simulator",
     );
     invalid(
-        "[servo]\nbackend = \"serial\"\n",
+        "[servo]\nbackend = \"serial\"\n[detector]\nkind = \"quad\"\n",
         "camera.source",
         "servo.backend",
     );
+    // The truth detector against an external mock (`ibvs-sim servos`): the
+    // true pose comes over sim.arm_service, no in-process chain needed.
+    let toml = "[servo]\nbackend = \"serial\"\n[detector]\nkind = \"truth\"\n";
+    Config::from_str(toml, "external-mock.toml").unwrap();
     invalid(
         "[camera]\nsource = \"replay\"\n",
         "camera.replay_path",
