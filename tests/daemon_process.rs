@@ -7,7 +7,7 @@
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Output, Stdio};
-use std::sync::OnceLock;
+use std::sync::{Mutex, OnceLock};
 use std::time::{Duration, Instant};
 
 use ibvs_sim::arm_service::{ArmSample, RemoteArm};
@@ -291,8 +291,19 @@ fn moving(s: &ArmSample) -> bool {
     s.joint_velocities().iter().any(|v| v.abs() > 1e-3)
 }
 
+/// These tests each run a real-time daemon plus a mock and monitors as
+/// separate processes. Run concurrently on a 2-core machine they starve each
+/// other (and the daemon's 5 ms loop) of CPU, which tests the VM, not the
+/// daemon: one at a time.
+static SERIAL: Mutex<()> = Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 #[test]
 fn external_mock_truth_detector_converges() {
+    let _serial = serial();
     let dir = TempDir::new("ext");
     let q0 = Config::embedded_sim().unwrap().sim.q0;
     let mock = spawn_mock(&dir.0, &service("ext/arm"), &q0);
@@ -338,6 +349,7 @@ fn external_mock_truth_detector_converges() {
 
 #[test]
 fn sigkilled_daemon_is_stopped_by_the_external_mocks_bus_watchdog() {
+    let _serial = serial();
     let dir = TempDir::new("kill");
     let q0 = Config::embedded_sim().unwrap().sim.q0;
     let mock = spawn_mock(&dir.0, &service("kill/arm"), &q0);
@@ -393,6 +405,7 @@ fn sequences(csv: &Path) -> Vec<u64> {
 
 #[test]
 fn monitors_see_every_sample_and_a_killed_one_changes_nothing() {
+    let _serial = serial();
     let dir = TempDir::new("mon");
     let mut cfg = base_config(&dir.0, "mon");
     cfg.ctl.enabled = false;
@@ -480,6 +493,7 @@ fn monitors_see_every_sample_and_a_killed_one_changes_nothing() {
 
 #[test]
 fn ctl_commands_against_a_running_daemon() {
+    let _serial = serial();
     let dir = TempDir::new("ctl");
     let q0 = Config::embedded_sim().unwrap().sim.q0;
     // External mock: no autostart (unlike --sim), so the daemon starts idle.
