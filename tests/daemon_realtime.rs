@@ -4,6 +4,7 @@
 
 use std::io::Read;
 use std::process::{Command, Stdio};
+use std::sync::Mutex;
 use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 
@@ -26,8 +27,17 @@ fn tolerant_config() -> Config {
     cfg
 }
 
+/// The real-time tests run one at a time: concurrently on 2 cores they
+/// starve each other's 5 ms loops, which tests the VM, not the daemon.
+static SERIAL: Mutex<()> = Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 #[test]
 fn real_time_sim_converges() {
+    let _serial = serial();
     let mut cfg = tolerant_config();
     cfg.ctl.enabled = false;
     // "Converged" here is the supervisor's own verdict at 1 px (320×180),
@@ -66,6 +76,7 @@ fn real_time_sim_converges() {
 
 #[test]
 fn sigint_mid_servo_stops_the_arm_and_exits_zero() {
+    let _serial = serial();
     let dir = std::env::temp_dir().join(format!("ibvsd-sigint-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let csv = dir.join("run.csv");
