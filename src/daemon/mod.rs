@@ -18,7 +18,6 @@ use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
 use ibvs_sim::servos::{ChainConfig, MockChain, ServoSnapshot};
-use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 
 pub use stamp_camera::StampCamera;
 pub use true_error::TrueError;
@@ -184,12 +183,7 @@ pub fn sim_camera(
     let pose = Box::new(move || {
         let a = state.joint_angles();
         let q: [f64; 4] = a.get(..4)?.try_into().ok()?;
-        let p = arm.camera_pose(&q);
-        let rot = UnitQuaternion::from_rotation_matrix(&p.rotation);
-        Some(Isometry3::from_parts(
-            Translation3::from(p.translation.vector),
-            rot,
-        ))
+        Some(crate::config::to_isometry(&arm.camera_pose(&q)))
     });
     SimCamera::new(config, pose, clock).map_err(|e| DaemonError::Unsupported(e.to_string()))
 }
