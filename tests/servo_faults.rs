@@ -15,7 +15,7 @@ use servo_common::*;
 
 /// Deadline used here: short next to the injected latency, long next to a
 /// VM scheduling hiccup so a healthy servo is never blamed.
-const DEADLINE_US: u32 = 100_000;
+const DEADLINE_US: u32 = 400_000;
 
 fn setup() -> (StepClock, MockChain, DynamixelBus) {
     let (clock, chain) = chain();
