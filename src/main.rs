@@ -39,6 +39,8 @@ enum Command {
     Detect(cli::detect::DetectArgs),
     /// Render a simulated camera frame at given joints, with ground truth.
     Render(cli::render::RenderArgs),
+    /// Dataset tools: generate, split, label, augment.
+    Dataset(cli::dataset::DatasetArgs),
     /// Send an operator command to the running daemon over its Unix socket
     /// and print the reply (JSON). Exit 0 if accepted, 1 if refused or the
     /// daemon is unreachable, 2 on usage or config errors.
@@ -85,6 +87,7 @@ impl Command {
             Command::Experiment(args) => args.run(),
             Command::Detect(args) => args.run(),
             Command::Render(args) => args.run(),
+            Command::Dataset(args) => args.run(),
             Command::Ctl(args) => args.run(),
             Command::Run(args) => args.run(),
             Command::BenchLoop(args) => args.run(),
