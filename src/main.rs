@@ -41,6 +41,9 @@ enum Command {
     Render(cli::render::RenderArgs),
     /// Dataset tools: generate, split, label, augment.
     Dataset(cli::dataset::DatasetArgs),
+    /// Evaluate a keypoint detector on a labelled dataset or the frozen
+    /// test set: per-coordinate MAE (relative and px), failures, latency.
+    Eval(cli::eval::EvalArgs),
     /// Send an operator command to the running daemon over its Unix socket
     /// and print the reply (JSON). Exit 0 if accepted, 1 if refused or the
     /// daemon is unreachable, 2 on usage or config errors.
@@ -88,6 +91,7 @@ impl Command {
             Command::Detect(args) => args.run(),
             Command::Render(args) => args.run(),
             Command::Dataset(args) => args.run(),
+            Command::Eval(args) => args.run(),
             Command::Ctl(args) => args.run(),
             Command::Run(args) => args.run(),
             Command::BenchLoop(args) => args.run(),

@@ -3,4 +3,5 @@
 
 pub mod dataset;
 pub mod detect;
+pub mod eval;
 pub mod render;

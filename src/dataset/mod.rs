@@ -6,8 +6,13 @@
 //! into train/test and k folds ([`split`]), and measure a detector against
 //! the labels ([`eval`]). The on-disk layout they share is [`format`].
 
+pub mod augment;
 pub mod error;
+pub mod eval;
 pub mod format;
 pub mod generate;
+pub mod label;
+pub mod metrics;
+pub mod split;
 
 pub use error::DatasetError;
