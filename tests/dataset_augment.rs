@@ -131,8 +131,8 @@ fn augmented_dataset_labels_follow_pixels_and_splits_carry_over() {
             }
             // Per-corner columns permuted with the corners.
             let (_, order) = t.corners(&l.corners, w, h);
-            for j in 0..4 {
-                assert_eq!(af.extra[vis + j], frames.rows[i].extra[vis + order[j]]);
+            for (j, old) in order.iter().enumerate() {
+                assert_eq!(af.extra[vis + j], frames.rows[i].extra[vis + old]);
             }
             if reliable {
                 let mut f = Frame::new(w, h);

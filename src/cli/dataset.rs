@@ -141,7 +141,7 @@ impl GenerateArgs {
             threads: self.threads,
             config_name,
         };
-        let bar = progress_bar(self.count, self.quiet, "images");
+        let bar = progress_bar(Some(self.count), self.quiet, "images");
         let summary = generate::generate(&config, &opts, &self.out, &|n| bar.inc(n))?;
         bar.finish_and_clear();
         println!(
@@ -158,18 +158,26 @@ impl GenerateArgs {
     }
 }
 
-pub(crate) fn progress_bar(len: usize, quiet: bool, what: &str) -> indicatif::ProgressBar {
-    let bar = if quiet {
-        indicatif::ProgressBar::hidden()
-    } else {
-        indicatif::ProgressBar::new(len as u64)
+/// A progress bar on stderr: with a length when it is known, else a
+/// counter.
+pub(crate) fn progress_bar(len: Option<usize>, quiet: bool, what: &str) -> indicatif::ProgressBar {
+    let (bar, template) = match (quiet, len) {
+        (true, _) => return indicatif::ProgressBar::hidden(),
+        (false, Some(n)) => (
+            indicatif::ProgressBar::new(n as u64),
+            format!(
+                "{{elapsed_precise}} [{{bar:40}}] {{pos}}/{{len}} {what} ({{per_sec}}, eta {{eta}})"
+            ),
+        ),
+        (false, None) => (
+            indicatif::ProgressBar::new_spinner(),
+            format!("{{elapsed_precise}} {{spinner}} {{pos}} {what} ({{per_sec}})"),
+        ),
     };
     bar.set_style(
-        indicatif::ProgressStyle::with_template(&format!(
-            "{{elapsed_precise}} [{{bar:40}}] {{pos}}/{{len}} {what} ({{per_sec}}, eta {{eta}})"
-        ))
-        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-        .progress_chars("=> "),
+        indicatif::ProgressStyle::with_template(&template)
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+            .progress_chars("=> "),
     );
     bar
 }
@@ -266,7 +274,7 @@ impl LabelArgs {
             threads: self.threads,
             limit: self.limit,
         };
-        let bar = progress_bar(0, self.quiet || self.json, "images");
+        let bar = progress_bar(None, self.quiet || self.json, "images");
         let r = label::label(&self.dir, &opts, &|n| bar.inc(n))?;
         bar.finish_and_clear();
         if self.json {
@@ -330,7 +338,7 @@ struct AugmentArgs {
 
 impl AugmentArgs {
     fn run(self) -> Outcome {
-        let bar = progress_bar(0, self.quiet, "source images");
+        let bar = progress_bar(None, self.quiet, "source images");
         let s =
             ibvsd::dataset::augment::augment(&self.dir, &self.out, self.threads, &|n| bar.inc(n))?;
         bar.finish_and_clear();

@@ -125,10 +125,10 @@ impl ErrorStats {
     /// A small text table: one line per coordinate, then the summary.
     pub fn table(&self) -> String {
         let mut s = String::from("coord   MAE (rel)   MAE (px)\n");
-        for k in 0..8 {
+        for (k, name) in COORDS.iter().enumerate() {
             s.push_str(&format!(
                 "{:<5} {:>11.5} {:>10.3}\n",
-                COORDS[k], self.mae_rel[k], self.mae_px[k]
+                name, self.mae_rel[k], self.mae_px[k]
             ));
         }
         s.push_str(&format!(
