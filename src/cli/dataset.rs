@@ -22,7 +22,7 @@ pub struct DatasetArgs {
 #[derive(Debug, Subcommand)]
 enum DatasetCommand {
     /// Record images while the arm moves at random above the tea bag, with
-    /// exact labels (the simulator; a real camera: `ibvsd run --record`).
+    /// exact labels (the simulator; `--source v4l2` is not supported yet).
     Generate(GenerateArgs),
     /// Write train/test and k-fold lists to DIR/splits, grouped by trajectory.
     Split(SplitArgs),
@@ -117,9 +117,9 @@ impl GenerateArgs {
         if self.source == Source::V4l2 {
             return Err(DatasetError::Source {
                 source_name: "v4l2".into(),
-                reason: "not supported yet: record a real session with `ibvsd run --record` \
-                         (or capture frames from the camera) and label them with \
-                         `ibvsd dataset label`"
+                reason: "not supported yet. For real data: record the joints with `ibvsd run --record FILE.csv` \
+                         while grabbing camera frames with a V4L2 tool, save the frames as \
+                         DIR/images/NNNNN.png, then label them with `ibvsd dataset label DIR`"
                     .into(),
             }
             .into());
