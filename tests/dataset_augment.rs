@@ -204,7 +204,7 @@ fn augmented_dataset_labels_follow_pixels_and_splits_carry_over() {
         err.contains("00003.png") && err.contains("64x36") && err.contains("320x180"),
         "{err}"
     );
-    for d in [src, out, bad] {
+    for d in [src, out, bad, bad_out] {
         let _ = std::fs::remove_dir_all(d);
     }
 }
