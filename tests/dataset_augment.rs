@@ -190,13 +190,14 @@ fn augmented_dataset_labels_follow_pixels_and_splits_carry_over() {
         std::fs::copy(src.join(&l.file), bad.join(&l.file)).unwrap();
     }
     format::save_png(&bad.join(&labels[3].file), 64, 36, &vec![0u8; 64 * 36 * 3]).unwrap();
+    let bad_out = tmp("aug-bad-out");
     let o = ibvsd(&[
         "dataset",
         "augment",
         bad.to_str().unwrap(),
         "--quiet",
         "--out",
-        tmp("aug-bad-out").to_str().unwrap(),
+        bad_out.to_str().unwrap(),
     ]);
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(1), "{err}");
