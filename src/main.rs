@@ -48,6 +48,9 @@ enum Command {
     /// Timing benchmark: the real-time sim's control loop against a bare
     /// clock_nanosleep timer at the same period, in the same run.
     BenchLoop(BenchLoopArgs),
+    /// Bring-up calibration: camera intrinsics, hand-eye (camera mount),
+    /// table plane, and simulated data sets to prove them on.
+    Calibrate(cli::calibrate::CalibrateArgs),
 }
 
 /// Why a subcommand failed, and with which exit code.
@@ -70,6 +73,15 @@ impl From<ConfigError> for Failure {
     }
 }
 
+impl From<ibvsd::calib::CalibError> for Failure {
+    fn from(e: ibvsd::calib::CalibError) -> Self {
+        match e {
+            ibvsd::calib::CalibError::Config(c) => Failure::Config(c),
+            e => Failure::Runtime(e.into()),
+        }
+    }
+}
+
 impl From<anyhow::Error> for Failure {
     fn from(e: anyhow::Error) -> Self {
         Failure::Runtime(e)
@@ -88,6 +100,7 @@ impl Command {
             Command::Ctl(args) => args.run(),
             Command::Run(args) => args.run(),
             Command::BenchLoop(args) => args.run(),
+            Command::Calibrate(args) => args.run(),
         }
     }
 }

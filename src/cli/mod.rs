@@ -1,5 +1,6 @@
 //! Subcommands of the `ibvsd` binary that are tools rather than the daemon:
 //! each file is one subcommand's arguments and `run`.
 
+pub mod calibrate;
 pub mod detect;
 pub mod render;

@@ -125,6 +125,23 @@ impl Config {
             ("detector.model", self.detector.model.is_none()),
             ("detector.ort_library", self.detector.ort_library.is_none()),
             ("ctl.group", self.ctl.group.is_none()),
+            ("safety.workspace_box", self.safety.workspace_box.is_none()),
+            (
+                "safety.max_camera_speed_m_s",
+                self.safety.max_camera_speed_m_s.is_none(),
+            ),
+            (
+                "safety.max_camera_rate_rad_s",
+                self.safety.max_camera_rate_rad_s.is_none(),
+            ),
+            (
+                "safety.max_camera_accel_m_s2",
+                self.safety.max_camera_accel_m_s2.is_none(),
+            ),
+            (
+                "safety.max_camera_angular_accel_rad_s2",
+                self.safety.max_camera_angular_accel_rad_s2.is_none(),
+            ),
         ]
         .into_iter()
         .filter_map(|(k, unset)| unset.then_some(k))

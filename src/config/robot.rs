@@ -102,6 +102,29 @@ pub struct RobotConfig {
     pub velocity_limit: f64,
     /// Camera pose on the wrist.
     pub camera_mount: CameraMount,
+    /// Joint angles `ibvsd home` moves to (position mode, slow profile),
+    /// rad. Default (0, −1.05, 0.35, 0.70): ROBOTIS's home pose, the
+    /// camera looking down at the table in front of the arm.
+    #[serde(deserialize_with = "per_joint")]
+    pub home: JointVec,
+    /// Joint angles `ibvsd park` moves to before power-off, rad. Default
+    /// (0, −1.4, 1.3, 0.3): folded back, the camera clear of the table.
+    #[serde(deserialize_with = "per_joint")]
+    pub park: JointVec,
+    /// Cruise speed of homing/parking moves, rad/s (Profile Velocity).
+    /// Default 0.3.
+    pub homing_speed: f64,
+    /// Acceleration of homing/parking moves, rad/s² (Profile
+    /// Acceleration). Default 0.5.
+    pub homing_acceleration: f64,
+    /// A move has arrived when every joint is this close, rad. Default 0.01.
+    pub homing_tolerance_rad: f64,
+    /// A move that has not arrived after this many seconds is an error.
+    /// Default 30.
+    pub homing_timeout_s: f64,
+    /// `ibvsd run` first moves to `home` (position mode) before servoing.
+    /// Default false.
+    pub home_at_start: bool,
 }
 
 /// atan(128/24): the elbow offset of the OpenMANIPULATOR-X's link 2.
@@ -134,6 +157,13 @@ impl Default for RobotConfig {
             ],
             velocity_limit: 4.8,
             camera_mount: CameraMount::default(),
+            home: [0.0, -1.05, 0.35, 0.70],
+            park: [0.0, -1.4, 1.3, 0.3],
+            homing_speed: 0.3,
+            homing_acceleration: 0.5,
+            homing_tolerance_rad: 0.01,
+            homing_timeout_s: 30.0,
+            home_at_start: false,
         }
     }
 }
@@ -201,6 +231,28 @@ impl RobotConfig {
         if let Rotation::Matrix(m) = self.camera_mount.rotation {
             check_rotation(&m)?;
         }
+        // robot.home / robot.park are checked against the limits where they
+        // are used (`ibvsd home`), so a config that narrows the limits and
+        // never homes stays valid.
+        in_range(
+            "robot.homing_speed",
+            self.homing_speed,
+            0.01,
+            self.velocity_limit,
+        )?;
+        in_range(
+            "robot.homing_acceleration",
+            self.homing_acceleration,
+            0.01,
+            20.0,
+        )?;
+        in_range(
+            "robot.homing_tolerance_rad",
+            self.homing_tolerance_rad,
+            0.0015,
+            0.2,
+        )?;
+        in_range("robot.homing_timeout_s", self.homing_timeout_s, 0.1, 600.0)?;
         Ok(())
     }
 }

@@ -58,6 +58,11 @@ pub struct ServoConfig {
     /// than this counts as missing instead of stalling the loop. Must be
     /// below the control period. Default 3000.
     pub cycle_deadline_us: u32,
+    /// Gripper Goal Position when open, ticks (current-based position
+    /// mode). Default 1748 (2048 − 300).
+    pub gripper_open_ticks: i32,
+    /// Gripper Goal Position when closed, ticks. Default 2348.
+    pub gripper_closed_ticks: i32,
 }
 
 impl Default for ServoConfig {
@@ -72,6 +77,8 @@ impl Default for ServoConfig {
             return_delay_us: 0,
             bus_watchdog_ms: 100,
             cycle_deadline_us: 3000,
+            gripper_open_ticks: 2048 - 300,
+            gripper_closed_ticks: 2048 + 300,
         }
     }
 }
@@ -121,6 +128,12 @@ impl ServoConfig {
                 )
             },
         )?;
+        for (path, t) in [
+            ("servo.gripper_open_ticks", self.gripper_open_ticks),
+            ("servo.gripper_closed_ticks", self.gripper_closed_ticks),
+        ] {
+            in_range(path, t, 0, 4095)?;
+        }
         let w = self.bus_watchdog_ms;
         ensure(w.is_multiple_of(20), "servo.bus_watchdog_ms", || {
             format!("must be a multiple of 20 ms (the register's unit), got {w}")
@@ -177,6 +190,38 @@ pub struct SafetyConfig {
     /// On stop (SIGINT/SIGTERM, `ctl stop`) also switch torque off. Default
     /// false: the arm would drop with the camera.
     pub torque_off_on_stop: bool,
+    /// Unit normal of the table plane in the base frame (n·p = offset);
+    /// the minimum camera height is measured from it. Default [0, 0, 1]
+    /// (`ibvsd calibrate table-plane` measures it).
+    #[serde(deserialize_with = "super::check::arr")]
+    pub table_normal: [f64; 3],
+    /// Offset of the table plane along `table_normal`, m. Default 0 (the
+    /// base stands on the table).
+    pub table_offset_m: f64,
+    /// First-run speed scale in (0, 1]: every joint speed cap and camera
+    /// twist limit is multiplied by it. Default 1.
+    pub speed_scale: f64,
+    /// Cartesian box the camera origin must stay in (base frame, m): a
+    /// command that would leave it is reduced to its component along the
+    /// box face, never crossing it. `[[xmin, ymin, zmin], [xmax, ymax,
+    /// zmax]]`. Default absent (no box).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub workspace_box: Option<[[f64; 3]; 2]>,
+    /// Most camera linear speed, m/s (command scaled as a whole). Default
+    /// absent (no limit beyond the joint speeds).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_camera_speed_m_s: Option<f64>,
+    /// Most camera angular speed, rad/s. Default absent.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_camera_rate_rad_s: Option<f64>,
+    /// Most change of camera linear velocity per second, m/s². Default
+    /// absent.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_camera_accel_m_s2: Option<f64>,
+    /// Most change of camera angular velocity per second, rad/s². Default
+    /// absent.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_camera_angular_accel_rad_s2: Option<f64>,
 }
 
 impl Default for SafetyConfig {
@@ -188,6 +233,14 @@ impl Default for SafetyConfig {
             joint_limit_margin_rad: 0.05,
             max_bus_errors: 5,
             torque_off_on_stop: false,
+            table_normal: [0.0, 0.0, 1.0],
+            table_offset_m: 0.0,
+            speed_scale: 1.0,
+            workspace_box: None,
+            max_camera_speed_m_s: None,
+            max_camera_rate_rad_s: None,
+            max_camera_accel_m_s2: None,
+            max_camera_angular_accel_rad_s2: None,
         }
     }
 }
@@ -213,6 +266,54 @@ impl SafetyConfig {
                 )
             })?;
         }
-        in_range("safety.max_bus_errors", self.max_bus_errors, 1, 10_000)
+        in_range("safety.max_bus_errors", self.max_bus_errors, 1, 10_000)?;
+        let n = self.table_normal;
+        let norm = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
+        ensure((norm - 1.0).abs() <= 1e-3, "safety.table_normal", || {
+            format!("must be a unit vector, got {n:?} (norm {norm})")
+        })?;
+        ensure(n[2] > 0.5, "safety.table_normal", || {
+            format!("must point up (z > 0.5): a table tilted more than 60° is a mistake, got {n:?}")
+        })?;
+        in_range("safety.table_offset_m", self.table_offset_m, -1.0, 1.0)?;
+        ensure(
+            self.speed_scale > 0.0 && self.speed_scale <= 1.0,
+            "safety.speed_scale",
+            || format!("must be in (0, 1], got {}", self.speed_scale),
+        )?;
+        if let Some([lo, hi]) = self.workspace_box {
+            for i in 0..3 {
+                ensure(lo[i] < hi[i], "safety.workspace_box", || {
+                    format!("min must be < max on every axis, got {lo:?} .. {hi:?}")
+                })?;
+            }
+        }
+        for (path, v, unit) in [
+            (
+                "safety.max_camera_speed_m_s",
+                self.max_camera_speed_m_s,
+                "m/s",
+            ),
+            (
+                "safety.max_camera_rate_rad_s",
+                self.max_camera_rate_rad_s,
+                "rad/s",
+            ),
+            (
+                "safety.max_camera_accel_m_s2",
+                self.max_camera_accel_m_s2,
+                "m/s²",
+            ),
+            (
+                "safety.max_camera_angular_accel_rad_s2",
+                self.max_camera_angular_accel_rad_s2,
+                "rad/s²",
+            ),
+        ] {
+            if let Some(v) = v {
+                positive(path, v, unit)?;
+            }
+        }
+        Ok(())
     }
 }

@@ -38,7 +38,8 @@ impl Config {
             torque_off_on_stop: self.safety.torque_off_on_stop,
             verify_goals: true,
             failure_budget: self.safety.max_bus_errors,
-            ..DynamixelConfig::default()
+            gripper_open_ticks: s.gripper_open_ticks,
+            gripper_closed_ticks: s.gripper_closed_ticks,
         }
     }
 }

@@ -177,6 +177,9 @@ pub fn sim_camera(
         },
         fps: f64::from(cfg.camera.frame_rate.max(1)),
         scene,
+        // The configured lens (k1, k2, p1, p2, k3; a rational model's k4–k6
+        // are not rendered), so a distortion in the config is seen.
+        distortion: sim_distortion(cfg.camera.intrinsics.distortion.as_deref()),
         ..SimCameraConfig::default()
     };
     let state = chain.arm();
@@ -186,6 +189,18 @@ pub fn sim_camera(
         Some(crate::config::to_isometry(&arm.camera_pose(&q)))
     });
     SimCamera::new(config, pose, clock).map_err(|e| DaemonError::Unsupported(e.to_string()))
+}
+
+/// The renderer's distortion from the config's coefficients.
+fn sim_distortion(d: Option<&[f64]>) -> ibvs_sim::render::Distortion {
+    let c = |i: usize| d.and_then(|d| d.get(i)).copied().unwrap_or(0.0);
+    ibvs_sim::render::Distortion {
+        k1: c(0),
+        k2: c(1),
+        p1: c(2),
+        p2: c(3),
+        k3: c(4),
+    }
 }
 
 /// The camera for a detector that needs pixels: the sim camera in sim, a
@@ -387,6 +402,15 @@ impl Daemon {
                     )
                 }
             };
+        // Pixel detectors see the lens's distortion: undistort their corners
+        // (the truth detector already gives exact pinhole projections).
+        let detector: Box<dyn KeypointDetector> = match (
+            cfg.detector.kind,
+            crate::calib::LensModel::from_config(&cfg.camera.intrinsics),
+        ) {
+            (DetectorKind::Truth, _) | (_, None) => detector,
+            (_, Some(lens)) => Box::new(crate::calib::UndistortingDetector::new(detector, lens)),
+        };
         let true_error = chain
             .as_ref()
             .map(|c| TrueError::new(c.arm(), arm, k, target));

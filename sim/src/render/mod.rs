@@ -17,6 +17,7 @@
 //!   TR, BR, BL by image position ([`corner_order`]).
 
 mod apriltag;
+mod board;
 mod camera_model;
 mod jpeg;
 mod raster;
@@ -28,6 +29,7 @@ mod texture;
 mod truth;
 
 pub use apriltag::{TAG36H11_CODES, tag36h11_pattern};
+pub use board::{BoardImage, BoardLook, Checkerboard};
 pub use camera_model::{CameraModel, Distortion, Intrinsics};
 pub use raster::{FrameOptions, Motion, Renderer, Scene};
 pub use scene::{
