@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, anyhow};
 use clap::{Args, Subcommand};
-use ibvsd::calib::board::{BoardSpec, GrayImage, detect_corners, load_gray};
+use ibvsd::calib::board::{BoardSpec, detect_corners, load_gray};
 use ibvsd::calib::pose::{CameraParams, board_pose, hand_eye, table_plane};
 use ibvsd::calib::write::{self, floats, inline, rotation_matrix};
 use ibvsd::calib::{HandEyeMethod, calibrate_intrinsics, sim};
@@ -463,9 +463,11 @@ impl HandEyeArgs {
                     anyhow!("{}: joints {:?} not finite", s.image.display(), s.joints).into(),
                 );
             }
-            let path = dir.join(&s.image);
-            let img: GrayImage = load_gray(&path)?;
-            let Some(c) = detect_corners(&img, &board)? else {
+        }
+        let files: Vec<PathBuf> = rec.samples.iter().map(|s| dir.join(&s.image)).collect();
+        let detected = detect_all(&files, &board)?;
+        for (s, (_, corners)) in rec.samples.iter().zip(detected) {
+            let Some(c) = corners else {
                 println!(
                     "{:<24} board not found (skipped)",
                     s.image.display().to_string()
