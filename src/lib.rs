@@ -6,6 +6,7 @@
 //! [`detect::KeypointDetector`], [`servo::JointBus`], [`clock::Clock`]), and
 //! the control loop only ever talks to the traits.
 
+pub mod bringup;
 pub mod calib;
 pub mod camera;
 pub mod clock;

@@ -51,6 +51,13 @@ enum Command {
     /// Bring-up calibration: camera intrinsics, hand-eye (camera mount),
     /// table plane, and simulated data sets to prove them on.
     Calibrate(cli::calibrate::CalibrateArgs),
+    /// Move slowly (position mode) to robot.home, then back to velocity mode.
+    Home(cli::home::MoveArgs),
+    /// Move slowly (position mode) to robot.park, then back to velocity mode.
+    Park(cli::home::MoveArgs),
+    /// Open or close the gripper (id servo.gripper_id, current-based
+    /// position mode).
+    Gripper(cli::home::GripperArgs),
 }
 
 /// Why a subcommand failed, and with which exit code.
@@ -101,6 +108,9 @@ impl Command {
             Command::Run(args) => args.run(),
             Command::BenchLoop(args) => args.run(),
             Command::Calibrate(args) => args.run(),
+            Command::Home(args) => args.run(cli::home::Pose::Home),
+            Command::Park(args) => args.run(cli::home::Pose::Park),
+            Command::Gripper(args) => args.run(),
         }
     }
 }
@@ -278,7 +288,7 @@ impl CtlArgs {
 }
 
 /// Default config of the daemon on a robot.
-const DEFAULT_CONFIG: &str = "/etc/ibvsd/ibvsd.toml";
+pub(crate) const DEFAULT_CONFIG: &str = "/etc/ibvsd/ibvsd.toml";
 
 #[derive(Debug, Args)]
 struct RunArgs {
@@ -310,6 +320,10 @@ struct RunArgs {
     /// (realistic vision load; the truth detector ignores the pixels).
     #[arg(long, requires = "sim")]
     render: bool,
+    /// Read the servos, run and publish everything, write nothing to the
+    /// servos (first run on a real arm: watch the commanded rates).
+    #[arg(long)]
+    dry_run: bool,
 }
 
 impl RunArgs {
@@ -342,6 +356,7 @@ impl RunArgs {
             autostart: self.autostart,
             record: self.record.clone(),
             render: self.render,
+            dry_run: self.dry_run,
             ..Default::default()
         };
         let daemon = ibvsd::daemon::Daemon::build(&config, &opts, None)

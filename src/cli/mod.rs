@@ -3,4 +3,5 @@
 
 pub mod calibrate;
 pub mod detect;
+pub mod home;
 pub mod render;

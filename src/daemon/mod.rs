@@ -41,7 +41,7 @@ use crate::detect::quad::{QuadConfig, QuadDetector};
 use crate::detect::truth::{self, TruthDetector, TruthFaults, TruthTarget};
 use crate::ibvs::{Controller, Goal, IbvsError};
 use crate::mailbox::mailbox;
-use crate::servo::{BusError, DynamixelBus, JointBus};
+use crate::servo::{BusError, DynamixelBus};
 use crate::telemetry::csv::CsvWriter;
 use crate::telemetry::{BackgroundPublisher, Publisher, StateSink};
 
@@ -98,6 +98,9 @@ pub struct RunOptions {
     /// With the truth detector, still render every frame with the sim
     /// camera (realistic vision-thread load; the truth ignores the pixels).
     pub render: bool,
+    /// Read the servos but write nothing to them (`--dry-run`): see
+    /// [`crate::control::sink::DryRunBus`].
+    pub dry_run: bool,
 }
 
 /// What a finished run measured.
@@ -341,7 +344,34 @@ impl Daemon {
         } else {
             None
         };
-        let mut bus = DynamixelBus::open(dcfg)?;
+        if cfg.robot.home_at_start {
+            if opts.dry_run {
+                tracing::warn!("robot.home_at_start: skipped in a dry run (it would move the arm)");
+            } else if opts.lockstep {
+                return Err(DaemonError::Unsupported(
+                    "robot.home_at_start needs real time, not --lockstep".into(),
+                ));
+            } else {
+                let s = crate::bringup::motion::MoveSettings::from_config(cfg);
+                let r = crate::bringup::motion::move_to(
+                    &dcfg.port,
+                    cfg,
+                    "robot.home",
+                    &cfg.robot.home,
+                    &s,
+                )
+                .map_err(|e| {
+                    DaemonError::Unsupported(format!("homing at start (robot.home_at_start): {e}"))
+                })?;
+                tracing::info!("homed in {:.1} s: q = {:?}", r.elapsed.as_secs_f64(), r.end);
+            }
+        }
+        let mut bus: Box<dyn LoopBus> = if opts.dry_run {
+            tracing::warn!("dry run: the servos are read, nothing is written to them");
+            Box::new(crate::control::sink::DryRunBus::open(&dcfg)?)
+        } else {
+            Box::new(DynamixelBus::open(dcfg)?)
+        };
         let joints_now = bus.read_state()?;
 
         // Vision.
@@ -504,7 +534,7 @@ impl Daemon {
         };
         let control = ControlLoop::new(LoopParts {
             clock: clock.clone(),
-            bus: Box::new(bus) as Box<dyn LoopBus>,
+            bus,
             tracker,
             vision: loop_vision,
             vision_flags,
