@@ -58,6 +58,10 @@ enum Command {
     /// Open or close the gripper (id servo.gripper_id, current-based
     /// position mode).
     Gripper(cli::home::GripperArgs),
+    /// Pre-flight checks of the robot machine (serial port, FTDI latency,
+    /// servos, camera, real-time limits, ONNX Runtime, iceoryx2): ok /
+    /// problem / how to fix. Exit 1 when there is a problem.
+    Doctor(cli::doctor::DoctorArgs),
 }
 
 /// Why a subcommand failed, and with which exit code.
@@ -111,6 +115,7 @@ impl Command {
             Command::Home(args) => args.run(cli::home::Pose::Home),
             Command::Park(args) => args.run(cli::home::Pose::Park),
             Command::Gripper(args) => args.run(),
+            Command::Doctor(args) => args.run(),
         }
     }
 }

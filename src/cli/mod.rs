@@ -3,5 +3,6 @@
 
 pub mod calibrate;
 pub mod detect;
+pub mod doctor;
 pub mod home;
 pub mod render;
