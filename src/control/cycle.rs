@@ -77,6 +77,9 @@ pub struct LoopSettings {
     pub velocity_quantum: Option<f64>,
     /// Scale from config pixels (intrinsics resolution) to detector pixels.
     pub pixel_scale: [f64; 2],
+    /// First-run guards of `[safety]` (speed scale, table plane, box,
+    /// camera twist and acceleration caps).
+    pub guards: safety::Guards,
 }
 
 impl LoopSettings {
@@ -99,6 +102,7 @@ impl LoopSettings {
             render_every: cfg.sim.render_every.max(1),
             velocity_quantum: Some(crate::servo::units::VELOCITY_UNIT_RAD_S),
             pixel_scale: [sx, sy],
+            guards: safety::Guards::from_config(&cfg.safety),
         }
     }
 }
@@ -167,6 +171,7 @@ pub struct ControlLoop {
     commands: Option<CommandQueue>,
     settings: LoopSettings,
     dither: Dither,
+    guard: safety::GuardState,
     stats: LoopStats,
     sequence: u64,
     next_deadline: Option<Duration>,
@@ -199,6 +204,7 @@ impl ControlLoop {
         }
         Self {
             dither: Dither::new(s.velocity_quantum.unwrap_or(0.0)),
+            guard: safety::GuardState::default(),
             supervisor,
             stats: LoopStats::with_capacity(0),
             clock: parts.clock,
@@ -370,15 +376,26 @@ impl ControlLoop {
                     if out.held.iter().any(|&h| h) {
                         faults |= fault::JOINT_LIMIT;
                     }
-                    let filt = safety::filter(
+                    let guarded = safety::guarded(
                         &arm,
                         self.controller.limits(),
                         self.settings.limit_margin,
-                        self.settings.min_camera_height,
+                        &self.settings.guards,
+                        &self.guard,
                         &q,
                         &out.qdot,
                         period.as_secs_f64(),
                     );
+                    // The box shares the minimum-height flag (camera
+                    // position guard); speed/acceleration caps share
+                    // SATURATED.
+                    if guarded.workspace {
+                        faults |= fault::MIN_HEIGHT;
+                    }
+                    if guarded.twist_limited || guarded.accel_limited {
+                        faults |= fault::SATURATED;
+                    }
+                    let filt = guarded.filtered;
                     if out.saturated || filt.saturated {
                         faults |= fault::SATURATED;
                     }
@@ -405,6 +422,7 @@ impl ControlLoop {
             cmd = [0.0; N_JOINTS];
             self.dither.reset();
         }
+        self.guard.sent(&cmd);
 
         // Write.
         let t_write = Instant::now();
