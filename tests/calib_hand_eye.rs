@@ -173,3 +173,46 @@ fn a_recording_with_too_few_poses_is_refused() {
     assert!(err.contains("2 usable views, need at least 3"), "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn record_pose_reads_the_joints_without_writing_to_the_servos() {
+    use std::sync::Arc;
+    let q0 = [0.1, -0.2, 0.3, 1.2];
+    let chain = ibvs_sim::servos::MockChain::spawn(
+        ibvs_sim::servos::ChainConfig {
+            initial_angles: q0.to_vec(),
+            ..Default::default()
+        },
+        Arc::new(ibvsd::clock::StepClock::new()),
+    )
+    .unwrap();
+    let dir = tmp("calib-record");
+    let cfg = dir.join("robot.toml");
+    std::fs::write(&cfg, "[servo]\nbackend = \"serial\"\n").unwrap();
+    let poses = dir.join("poses.json");
+    for image in ["a.png", "b.png"] {
+        ibvsd(&[
+            "calibrate",
+            "record-pose",
+            "--poses",
+            poses.to_str().unwrap(),
+            "--image",
+            image,
+            "--config",
+            cfg.to_str().unwrap(),
+            "--port",
+            chain.tty_path().to_str().unwrap(),
+        ]);
+    }
+    let rec: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&poses).unwrap()).unwrap();
+    let samples = rec["samples"].as_array().unwrap();
+    assert_eq!(samples.len(), 2);
+    assert_eq!(samples[1]["image"], "b.png");
+    for (i, q) in q0.iter().enumerate() {
+        let got = samples[0]["joints"][i].as_f64().unwrap();
+        assert!((got - q).abs() < 0.002, "joint {i}: {got} vs {q}");
+    }
+    assert!(chain.goal_log().is_empty(), "nothing written");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -33,6 +33,10 @@ enum What {
     /// Table plane from one image of a board lying on the table at known
     /// joint angles (solvePnP + forward kinematics).
     TablePlane(TablePlaneArgs),
+    /// Read the arm's joint angles (read-only: nothing is written to the
+    /// servos, so the arm can be posed by hand with torque off) and append
+    /// them with an image name to a hand-eye recording (poses.json).
+    RecordPose(RecordPoseArgs),
     /// Write simulated checkerboard views with known intrinsics and
     /// distortion (truth.json) for `calibrate intrinsics`.
     SimulateImages(SimulateImagesArgs),
@@ -47,6 +51,7 @@ impl CalibrateArgs {
             What::Intrinsics(a) => a.run(),
             What::HandEye(a) => a.run(),
             What::TablePlane(a) => a.run(),
+            What::RecordPose(a) => a.run(),
             What::SimulateImages(a) => a.run(),
             What::SimulateHandEye(a) => a.run(),
         }
@@ -593,6 +598,74 @@ impl TablePlaneArgs {
                 path.display()
             );
         }
+        Ok(())
+    }
+}
+
+#[derive(Debug, Args)]
+struct RecordPoseArgs {
+    /// The recording to append to (created with --board/--square).
+    #[arg(long)]
+    poses: PathBuf,
+    /// The image taken at this pose, relative to the recording's folder.
+    #[arg(long)]
+    image: PathBuf,
+    #[command(flatten)]
+    board: BoardArgs,
+    /// Config file (servo ids, baud, joint offsets); default
+    /// /etc/ibvsd/ibvsd.toml.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Serial device (overrides servo.port).
+    #[arg(long)]
+    port: Option<PathBuf>,
+}
+
+impl RecordPoseArgs {
+    fn run(self) -> Outcome {
+        let cfg = Config::load(
+            self.config
+                .clone()
+                .unwrap_or_else(|| PathBuf::from(crate::DEFAULT_CONFIG)),
+        )?;
+        let port = self.port.clone().unwrap_or_else(|| cfg.servo.port.clone());
+        let board = self.board.spec()?;
+        let mut bus =
+            ibvsd::bringup::motion::open_bus(&port, cfg.servo.baud).map_err(anyhow::Error::from)?;
+        let q = ibvsd::bringup::motion::read_joints(&mut bus, &cfg).map_err(anyhow::Error::from)?;
+        let mut rec = match std::fs::read_to_string(&self.poses) {
+            Ok(t) => serde_json::from_str::<Recording>(&t)
+                .with_context(|| format!("--poses {}", self.poses.display()))?,
+            Err(_) => Recording {
+                board: self.board.board.clone(),
+                square: board.square,
+                samples: Vec::new(),
+            },
+        };
+        if rec.board != self.board.board || (rec.square - board.square).abs() > 1e-12 {
+            return Err(anyhow!(
+                "--poses {} is for board {} square {}, not {} {}",
+                self.poses.display(),
+                rec.board,
+                rec.square,
+                self.board.board,
+                board.square
+            )
+            .into());
+        }
+        rec.samples.push(RecordedPose {
+            image: self.image.clone(),
+            joints: q,
+        });
+        write_json(
+            &self.poses,
+            &serde_json::to_value(&rec).map_err(anyhow::Error::from)?,
+        )?;
+        println!(
+            "pose {}: joints {q:?} rad, image {}",
+            rec.samples.len(),
+            self.image.display()
+        );
         Ok(())
     }
 }
