@@ -127,6 +127,51 @@ impl KeypointDetector for UndistortingDetector {
 mod tests {
     use super::*;
 
+    /// Reports fixed corners, as a detector on a distorted image would.
+    struct Fixed([[f64; 2]; 4]);
+
+    impl KeypointDetector for Fixed {
+        fn detect(&mut self, _: &Frame) -> Result<Option<Detection>, DetectError> {
+            Ok(Some(Detection {
+                corners: self.0,
+                scores: [1.0; 4],
+            }))
+        }
+        fn name(&self) -> &str {
+            "fixed"
+        }
+    }
+
+    #[test]
+    fn wrapper_maps_distorted_detections_to_pinhole_pixels() {
+        let lens = LensModel {
+            k: [686.0, 682.0, 618.0, 366.0],
+            size: [1280, 720],
+            d: [-0.3, 0.08, 0.001, -0.0007, 0.0, 0.0, 0.0, 0.0],
+        };
+        // Pinhole corners at the detector's 320×180, and where the lens
+        // puts them.
+        let (fx, fy, u0, v0) = (686.0 / 4.0, 682.0 / 4.0, 618.0 / 4.0, 366.0 / 4.0);
+        let pinhole = [[40.0, 30.0], [280.0, 35.0], [275.0, 150.0], [45.0, 160.0]];
+        let distorted = pinhole.map(|[u, v]| {
+            let (x, y) = lens.distort((u - u0) / fx, (v - v0) / fy);
+            [fx * x + u0, fy * y + v0]
+        });
+        assert!(
+            (distorted[0][0] - pinhole[0][0]).abs() > 1.0,
+            "the lens matters here"
+        );
+        let mut d = UndistortingDetector::new(Box::new(Fixed(distorted)), lens);
+        let out = d.detect(&Frame::new(320, 180)).unwrap().unwrap();
+        for (o, p) in out.corners.iter().zip(&pinhole) {
+            assert!(
+                (o[0] - p[0]).abs() < 1e-6 && (o[1] - p[1]).abs() < 1e-6,
+                "{o:?} vs {p:?}"
+            );
+        }
+        assert_eq!(d.name(), "fixed");
+    }
+
     #[test]
     fn undistort_inverts_distort_and_matches_the_renderer() {
         let lens = LensModel {
