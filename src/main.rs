@@ -53,6 +53,20 @@ enum Command {
     /// Timing benchmark: the real-time sim's control loop against a bare
     /// clock_nanosleep timer at the same period, in the same run.
     BenchLoop(BenchLoopArgs),
+    /// Bring-up calibration: camera intrinsics, hand-eye (camera mount),
+    /// table plane, and simulated data sets to prove them on.
+    Calibrate(cli::calibrate::CalibrateArgs),
+    /// Move slowly (position mode) to robot.home, then back to velocity mode.
+    Home(cli::home::MoveArgs),
+    /// Move slowly (position mode) to robot.park, then back to velocity mode.
+    Park(cli::home::MoveArgs),
+    /// Open or close the gripper (id servo.gripper_id, current-based
+    /// position mode).
+    Gripper(cli::home::GripperArgs),
+    /// Pre-flight checks of the robot machine (serial port, FTDI latency,
+    /// servos, camera, real-time limits, ONNX Runtime, iceoryx2): ok /
+    /// problem / how to fix. Exit 1 when there is a problem.
+    Doctor(cli::doctor::DoctorArgs),
 }
 
 /// Why a subcommand failed, and with which exit code.
@@ -72,6 +86,15 @@ enum Failure {
 impl From<ConfigError> for Failure {
     fn from(e: ConfigError) -> Self {
         Failure::Config(e)
+    }
+}
+
+impl From<ibvsd::calib::CalibError> for Failure {
+    fn from(e: ibvsd::calib::CalibError) -> Self {
+        match e {
+            ibvsd::calib::CalibError::Config(c) => Failure::Config(c),
+            e => Failure::Runtime(e.into()),
+        }
     }
 }
 
@@ -95,6 +118,11 @@ impl Command {
             Command::Ctl(args) => args.run(),
             Command::Run(args) => args.run(),
             Command::BenchLoop(args) => args.run(),
+            Command::Calibrate(args) => args.run(),
+            Command::Home(args) => args.run(cli::home::Pose::Home),
+            Command::Park(args) => args.run(cli::home::Pose::Park),
+            Command::Gripper(args) => args.run(),
+            Command::Doctor(args) => args.run(),
         }
     }
 }
@@ -272,7 +300,7 @@ impl CtlArgs {
 }
 
 /// Default config of the daemon on a robot.
-const DEFAULT_CONFIG: &str = "/etc/ibvsd/ibvsd.toml";
+pub(crate) const DEFAULT_CONFIG: &str = "/etc/ibvsd/ibvsd.toml";
 
 #[derive(Debug, Args)]
 struct RunArgs {
@@ -304,6 +332,10 @@ struct RunArgs {
     /// (realistic vision load; the truth detector ignores the pixels).
     #[arg(long, requires = "sim")]
     render: bool,
+    /// Read the servos, run and publish everything, write nothing to the
+    /// servos (first run on a real arm: watch the commanded rates).
+    #[arg(long)]
+    dry_run: bool,
 }
 
 impl RunArgs {
@@ -336,6 +368,7 @@ impl RunArgs {
             autostart: self.autostart,
             record: self.record.clone(),
             render: self.render,
+            dry_run: self.dry_run,
             ..Default::default()
         };
         let daemon = ibvsd::daemon::Daemon::build(&config, &opts, None)

@@ -41,7 +41,7 @@ use crate::detect::quad::{QuadConfig, QuadDetector};
 use crate::detect::truth::{self, TruthDetector, TruthFaults, TruthTarget};
 use crate::ibvs::{Controller, Goal, IbvsError};
 use crate::mailbox::mailbox;
-use crate::servo::{BusError, DynamixelBus, JointBus};
+use crate::servo::{BusError, DynamixelBus};
 use crate::telemetry::csv::CsvWriter;
 use crate::telemetry::{BackgroundPublisher, Publisher, StateSink};
 
@@ -98,6 +98,9 @@ pub struct RunOptions {
     /// With the truth detector, still render every frame with the sim
     /// camera (realistic vision-thread load; the truth ignores the pixels).
     pub render: bool,
+    /// Read the servos but write nothing to them (`--dry-run`): see
+    /// [`crate::control::sink::DryRunBus`].
+    pub dry_run: bool,
 }
 
 /// What a finished run measured.
@@ -177,6 +180,9 @@ pub fn sim_camera(
         },
         fps: f64::from(cfg.camera.frame_rate.max(1)),
         scene,
+        // The configured lens (k1, k2, p1, p2, k3; a rational model's k4–k6
+        // are not rendered), so a distortion in the config is seen.
+        distortion: sim_distortion(cfg.camera.intrinsics.distortion.as_deref()),
         ..SimCameraConfig::default()
     };
     let state = chain.arm();
@@ -186,6 +192,18 @@ pub fn sim_camera(
         Some(crate::config::to_isometry(&arm.camera_pose(&q)))
     });
     SimCamera::new(config, pose, clock).map_err(|e| DaemonError::Unsupported(e.to_string()))
+}
+
+/// The renderer's distortion from the config's coefficients.
+fn sim_distortion(d: Option<&[f64]>) -> ibvs_sim::render::Distortion {
+    let c = |i: usize| d.and_then(|d| d.get(i)).copied().unwrap_or(0.0);
+    ibvs_sim::render::Distortion {
+        k1: c(0),
+        k2: c(1),
+        p1: c(2),
+        p2: c(3),
+        k3: c(4),
+    }
 }
 
 /// The camera for a detector that needs pixels: the sim camera in sim, a
@@ -326,7 +344,34 @@ impl Daemon {
         } else {
             None
         };
-        let mut bus = DynamixelBus::open(dcfg)?;
+        if cfg.robot.home_at_start {
+            if opts.dry_run {
+                tracing::warn!("robot.home_at_start: skipped in a dry run (it would move the arm)");
+            } else if opts.lockstep {
+                return Err(DaemonError::Unsupported(
+                    "robot.home_at_start needs real time, not --lockstep".into(),
+                ));
+            } else {
+                let s = crate::bringup::motion::MoveSettings::from_config(cfg);
+                let r = crate::bringup::motion::move_to(
+                    &dcfg.port,
+                    cfg,
+                    "robot.home",
+                    &cfg.robot.home,
+                    &s,
+                )
+                .map_err(|e| {
+                    DaemonError::Unsupported(format!("homing at start (robot.home_at_start): {e}"))
+                })?;
+                tracing::info!("homed in {:.1} s: q = {:?}", r.elapsed.as_secs_f64(), r.end);
+            }
+        }
+        let mut bus: Box<dyn LoopBus> = if opts.dry_run {
+            tracing::warn!("dry run: the servos are read, nothing is written to them");
+            Box::new(crate::control::sink::DryRunBus::open(&dcfg)?)
+        } else {
+            Box::new(DynamixelBus::open(dcfg)?)
+        };
         let joints_now = bus.read_state()?;
 
         // Vision.
@@ -387,6 +432,15 @@ impl Daemon {
                     )
                 }
             };
+        // Pixel detectors see the lens's distortion: undistort their corners
+        // (the truth detector already gives exact pinhole projections).
+        let detector: Box<dyn KeypointDetector> = match (
+            cfg.detector.kind,
+            crate::calib::LensModel::from_config(&cfg.camera.intrinsics),
+        ) {
+            (DetectorKind::Truth, _) | (_, None) => detector,
+            (_, Some(lens)) => Box::new(crate::calib::UndistortingDetector::new(detector, lens)),
+        };
         let true_error = chain
             .as_ref()
             .map(|c| TrueError::new(c.arm(), arm, k, target));
@@ -480,7 +534,7 @@ impl Daemon {
         };
         let control = ControlLoop::new(LoopParts {
             clock: clock.clone(),
-            bus: Box::new(bus) as Box<dyn LoopBus>,
+            bus,
             tracker,
             vision: loop_vision,
             vision_flags,
