@@ -86,6 +86,10 @@ pub mod fault {
     pub const DETECTOR: u32 = 1 << 9;
     /// The servos' bus watchdog tripped.
     pub const WATCHDOG: u32 = 1 << 10;
+    /// A servo lost its configuration (rebooted, power glitch): torque off
+    /// or bus watchdog disarmed without the daemon asking. `ctl start`
+    /// re-initialises it.
+    pub const SERVO_RESET: u32 = 1 << 11;
 }
 
 /// One control cycle, as published to monitors.

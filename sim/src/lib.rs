@@ -15,6 +15,7 @@ pub mod time;
 
 pub use time::{ManualTime, SystemMonotonic, TimeSource};
 pub mod arm_service;
+pub mod camera_fault;
 pub mod fault;
 pub mod render;
 pub mod servos;

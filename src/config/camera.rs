@@ -65,6 +65,14 @@ pub struct CameraConfig {
     /// A grab that takes longer than this many milliseconds is a camera
     /// fault (features then age out). Default 500.
     pub timeout_ms: u32,
+    /// After repeated grab failures (a stalled or vanished device) the
+    /// camera is closed and reopened, first after this many milliseconds,
+    /// then with the wait doubled after each failed attempt. The loop holds
+    /// meanwhile. Default 100.
+    pub reopen_backoff_ms: u32,
+    /// Longest wait between two reopen attempts, ms (≥ reopen_backoff_ms).
+    /// Default 2000.
+    pub reopen_backoff_max_ms: u32,
     /// Pinhole intrinsics. Default: the paper's ZED mini left camera at
     /// 1280×720.
     pub intrinsics: Intrinsics,
@@ -82,6 +90,8 @@ impl Default for CameraConfig {
             crop: Crop::None,
             frame_rate: 30,
             timeout_ms: 500,
+            reopen_backoff_ms: 100,
+            reopen_backoff_max_ms: 2000,
             intrinsics: Intrinsics::default(),
         }
     }
@@ -170,6 +180,23 @@ impl CameraConfig {
         }
         in_range("camera.frame_rate", self.frame_rate, 1, 1000)?;
         in_range("camera.timeout_ms", self.timeout_ms, 1, 60_000)?;
+        in_range(
+            "camera.reopen_backoff_ms",
+            self.reopen_backoff_ms,
+            1,
+            600_000,
+        )?;
+        ensure(
+            self.reopen_backoff_max_ms >= self.reopen_backoff_ms
+                && self.reopen_backoff_max_ms <= 600_000,
+            "camera.reopen_backoff_max_ms",
+            || {
+                format!(
+                    "must be in [camera.reopen_backoff_ms = {}, 600000] ms, got {}",
+                    self.reopen_backoff_ms, self.reopen_backoff_max_ms
+                )
+            },
+        )?;
         match self.source {
             CameraSource::V4l2 => {
                 ensure(!self.device.as_os_str().is_empty(), "camera.device", || {

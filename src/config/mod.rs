@@ -125,6 +125,7 @@ impl Config {
             ("detector.model", self.detector.model.is_none()),
             ("detector.ort_library", self.detector.ort_library.is_none()),
             ("ctl.group", self.ctl.group.is_none()),
+            ("sim.fault_plan", self.sim.fault_plan.is_none()),
         ]
         .into_iter()
         .filter_map(|(k, unset)| unset.then_some(k))

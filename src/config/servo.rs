@@ -58,6 +58,12 @@ pub struct ServoConfig {
     /// than this counts as missing instead of stalling the loop. Must be
     /// below the control period. Default 3000.
     pub cycle_deadline_us: u32,
+    /// Read every joint servo's health (torque, hardware error, watchdog)
+    /// every this many ms while the loop runs: a servo that rebooted or
+    /// lost power answers the per-cycle traffic normally but has torque off
+    /// and its watchdog disarmed, which only this read shows (fault mode;
+    /// `ctl start` re-initialises). 0 turns it off. Default 500.
+    pub health_period_ms: u32,
 }
 
 impl Default for ServoConfig {
@@ -72,6 +78,7 @@ impl Default for ServoConfig {
             return_delay_us: 0,
             bus_watchdog_ms: 100,
             cycle_deadline_us: 3000,
+            health_period_ms: 500,
         }
     }
 }
@@ -137,6 +144,12 @@ impl ServoConfig {
                     "{w} ms would trip between two cycles ({period_ms} ms apart); use more or 0 (off)"
                 )
             },
+        )?;
+        in_range(
+            "servo.health_period_ms",
+            self.health_period_ms,
+            0,
+            3_600_000,
         )?;
         let deadline_s = f64::from(self.cycle_deadline_us) * 1e-6;
         ensure(

@@ -59,6 +59,11 @@ pub struct SimConfig {
     /// detector must see where the arm really is, not what the bus says.
     /// Default `"ibvs-sim/arm"` (the mock's default).
     pub arm_service: String,
+    /// A fault plan (`ibvs_sim::fault::FaultPlan`, TOML or JSON) for the
+    /// in-process mock chain of `ibvsd run --sim`: each entry's `at_s` is
+    /// seconds after the daemon started (the soak test's random faults).
+    /// Absent (default): no faults.
+    pub fault_plan: Option<std::path::PathBuf>,
 }
 
 impl Default for SimConfig {
@@ -74,6 +79,7 @@ impl Default for SimConfig {
             render_every: 1,
             seed: 0,
             arm_service: ibvs_sim::arm_service::DEFAULT_SERVICE.to_owned(),
+            fault_plan: None,
         }
     }
 }

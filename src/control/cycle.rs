@@ -77,6 +77,16 @@ pub struct LoopSettings {
     pub velocity_quantum: Option<f64>,
     /// Scale from config pixels (intrinsics resolution) to detector pixels.
     pub pixel_scale: [f64; 2],
+    /// Read the servos' health every this many cycles (0: never): the only
+    /// way to see a servo that rebooted (torque off, watchdog disarmed)
+    /// while it answers the per-cycle traffic normally.
+    pub health_every: u32,
+    /// The start-up sequence arms the bus watchdog: a servo found with it
+    /// disarmed has lost its configuration.
+    pub watchdog_armed: bool,
+    /// `stop` switches torque off: torque off while idle is then expected,
+    /// and the next `start` re-initialises the servos.
+    pub torque_off_on_stop: bool,
 }
 
 impl LoopSettings {
@@ -99,8 +109,20 @@ impl LoopSettings {
             render_every: cfg.sim.render_every.max(1),
             velocity_quantum: Some(crate::servo::units::VELOCITY_UNIT_RAD_S),
             pixel_scale: [sx, sy],
+            health_every: health_every(cfg.servo.health_period_ms, cfg.control_loop.period()),
+            watchdog_armed: cfg.servo.bus_watchdog_ms > 0,
+            torque_off_on_stop: cfg.safety.torque_off_on_stop,
         }
     }
+}
+
+/// Cycles between health reads for a period in ms (0: off; at least 1).
+fn health_every(period_ms: u32, cycle: Duration) -> u32 {
+    if period_ms == 0 {
+        return 0;
+    }
+    let n = (f64::from(period_ms) / 1e3 / cycle.as_secs_f64()).round();
+    n.clamp(1.0, f64::from(u32::MAX)) as u32
 }
 
 /// When [`ControlLoop::run`] ends (besides the stop flag).
@@ -175,6 +197,8 @@ pub struct ControlLoop {
     depths: Option<[f64; 4]>,
     bus_errors: u32,
     stop_requested: bool,
+    /// Torque went off by `stop` (torque_off_on_stop): `start` re-inits.
+    torque_released: bool,
     features: Features,
     last_state: State,
 }
@@ -218,6 +242,7 @@ impl ControlLoop {
             depths: None,
             bus_errors: 0,
             stop_requested: false,
+            torque_released: false,
             features: Features::default(),
             last_state: State::default(),
         }
@@ -325,6 +350,15 @@ impl ControlLoop {
                 false
             }
         };
+        if read_ok
+            && self.settings.health_every > 0
+            && self.supervisor.mode() != Mode::Fault
+            && self
+                .sequence
+                .is_multiple_of(u64::from(self.settings.health_every))
+        {
+            self.check_health(&mut faults);
+        }
         let read_time = t_read.elapsed();
         let q = self.joints.q;
         if !safety::all_finite(&q) || !safety::all_finite(&self.joints.qdot) {
@@ -358,7 +392,12 @@ impl ControlLoop {
             self.handle(cmd, error_norm);
         }
 
-        let mode = self.supervisor.update(now, f.valid, error_norm);
+        // A camera or detector error holds at once: features propagated
+        // from before it are not trusted to keep servoing on.
+        let vision_ok = faults & (fault::CAMERA | fault::DETECTOR) == 0;
+        let mode = self
+            .supervisor
+            .update(now, f.valid && vision_ok, error_norm);
         let mut cmd = [0.0; N_JOINTS];
         if mode == Mode::Servoing && read_ok {
             match self
@@ -499,6 +538,53 @@ impl ControlLoop {
         flags
     }
 
+    /// The periodic health read: a latched hardware error, a tripped or
+    /// disarmed watchdog, or torque off that the daemon did not ask for
+    /// (a reboot or power glitch resets a servo's RAM) is a fault. A
+    /// failed read counts as a failed bus cycle.
+    fn check_health(&mut self, faults: &mut u32) {
+        let health = match self.bus.health() {
+            Ok(h) => h,
+            Err(e) => {
+                self.on_bus_error(&e, faults);
+                return;
+            }
+        };
+        let torque_may_be_off = self.torque_released;
+        let mut flags = 0;
+        let mut why = Vec::new();
+        for s in health {
+            if s.hardware_error != 0 {
+                flags |= fault::SERVO_HARDWARE;
+                why.push(format!(
+                    "servo {}: hardware error {:#04x}",
+                    s.id, s.hardware_error
+                ));
+            }
+            if s.bus_watchdog < 0 {
+                flags |= fault::WATCHDOG;
+                why.push(format!("servo {}: bus watchdog tripped", s.id));
+            } else if self.settings.watchdog_armed && s.bus_watchdog == 0 {
+                flags |= fault::SERVO_RESET;
+                why.push(format!(
+                    "servo {}: bus watchdog disarmed (rebooted or power glitch?)",
+                    s.id
+                ));
+            }
+            if !s.torque_enabled && !torque_may_be_off && s.hardware_error == 0 {
+                flags |= fault::SERVO_RESET;
+                why.push(format!(
+                    "servo {}: torque off (rebooted or power glitch?)",
+                    s.id
+                ));
+            }
+        }
+        if flags != 0 {
+            *faults |= flags;
+            self.enter_fault(flags, &why.join("; "));
+        }
+    }
+
     /// A failed transaction. Cycles with any failure count towards
     /// `max_bus_errors` in a row (a read that works while every write is
     /// refused is still a failing bus).
@@ -536,10 +622,22 @@ impl ControlLoop {
             Request::Start if self.supervisor.mode() == Mode::Fault => match self.bus.recover() {
                 Ok(()) => {
                     self.bus_errors = 0;
+                    self.torque_released = false;
                     self.supervisor.start();
                     Reply::ok("fault cleared (servos restarted); servoing")
                 }
                 Err(e) => Reply::refused(format!("still in fault: servo restart failed: {e}")),
+            },
+            Request::Start if self.torque_released => match self.bus.recover() {
+                Ok(()) => {
+                    self.torque_released = false;
+                    self.supervisor.start();
+                    Reply::ok("servos re-initialised (torque on); servoing")
+                }
+                Err(e) => {
+                    self.enter_fault(fault::BUS, &format!("servo restart failed: {e}"));
+                    Reply::refused(format!("servo restart failed: {e}"))
+                }
             },
             Request::Start => {
                 self.supervisor.start();
@@ -552,6 +650,7 @@ impl ControlLoop {
             Request::Stop => {
                 self.supervisor.idle();
                 self.stop_requested = true;
+                self.torque_released |= self.settings.torque_off_on_stop;
                 Reply::ok("stopped")
             }
             Request::Hold => {

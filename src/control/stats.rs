@@ -14,10 +14,12 @@ pub struct Samples {
 impl Samples {
     /// Room for `capacity` samples.
     pub fn with_capacity(capacity: usize) -> Self {
-        Self {
-            values: Vec::with_capacity(capacity),
-            dropped: 0,
-        }
+        let mut values = Vec::with_capacity(capacity);
+        // Touch every page now: a buffer that only becomes resident as it
+        // fills would look like a leak (RSS growing for an hour) in a soak.
+        values.resize(capacity, 0.0);
+        values.clear();
+        Self { values, dropped: 0 }
     }
 
     /// Add one sample (seconds); beyond capacity it is only counted.

@@ -9,6 +9,7 @@
 //! running as its own process (`ibvs-sim servos`).
 
 pub mod bench;
+mod faults;
 mod stamp_camera;
 mod true_error;
 
@@ -19,11 +20,12 @@ use std::time::Duration;
 
 use ibvs_sim::servos::{ChainConfig, MockChain, ServoSnapshot};
 
+pub use faults::{DetectorFaults, FaultyCamera, FaultyDetector, faulty_opener};
 pub use stamp_camera::StampCamera;
 pub use true_error::TrueError;
 
-use crate::camera::Camera;
 use crate::camera::sim::{SimCamera, SimCameraConfig};
+use crate::camera::{Camera, CameraError};
 use crate::clock::{Clock, MonotonicClock, StepClock};
 use crate::config::{
     Config, ConvertError, DesiredFeatures, DetectorKind, QuadMethod, ServoBackend, SimTarget,
@@ -31,7 +33,9 @@ use crate::config::{
 use crate::control::LoopBus;
 use crate::control::features::FeatureTracker;
 use crate::control::stats::LoopStats;
-use crate::control::vision::{self, VisionPipeline, VisionThread};
+use crate::control::vision::{
+    self, CameraOpener, Reopen, VisionFlags, VisionPipeline, VisionThread,
+};
 use crate::control::{ControlLoop, LoopParts, LoopSettings, StopAfter, rt};
 use crate::ctl::CtlServer;
 use crate::detect::KeypointDetector;
@@ -98,6 +102,12 @@ pub struct RunOptions {
     /// With the truth detector, still render every frame with the sim
     /// camera (realistic vision-thread load; the truth ignores the pixels).
     pub render: bool,
+    /// Fault campaign: wrap the camera so this handle can make it stall,
+    /// vanish, or deliver garbage or wrong-size frames.
+    pub camera_faults: Option<ibvs_sim::camera_fault::CameraFaultHandle>,
+    /// Fault campaign: wrap the detector so this handle can make it fail or
+    /// swap it for another mid-run.
+    pub detector_faults: Option<DetectorFaults>,
 }
 
 /// What a finished run measured.
@@ -127,6 +137,7 @@ pub struct Daemon {
     ctl_server: Option<CtlServer>,
     loop_cfg: crate::config::LoopConfig,
     true_error: Option<TrueError>,
+    vision_flags: VisionFlags,
 }
 
 impl std::fmt::Debug for Daemon {
@@ -161,6 +172,16 @@ pub fn sim_camera(
     arm: crate::kinematics::Arm<4>,
     clock: Arc<dyn Clock>,
 ) -> Result<SimCamera, DaemonError> {
+    sim_camera_on(cfg, chain.arm(), arm, clock)
+}
+
+/// [`sim_camera`] on any source of the true joint state.
+pub fn sim_camera_on(
+    cfg: &Config,
+    state: Arc<dyn ibvs_sim::servos::ArmState>,
+    arm: crate::kinematics::Arm<4>,
+    clock: Arc<dyn Clock>,
+) -> Result<SimCamera, DaemonError> {
     use ibvs_sim::render::Intrinsics as RenderK;
     let k = cfg.detector_intrinsics()?;
     // The paper's scene with `[sim]`'s target (tea bag or four tags).
@@ -179,7 +200,6 @@ pub fn sim_camera(
         scene,
         ..SimCameraConfig::default()
     };
-    let state = chain.arm();
     let pose = Box::new(move || {
         let a = state.joint_angles();
         let q: [f64; 4] = a.get(..4)?.try_into().ok()?;
@@ -188,28 +208,44 @@ pub fn sim_camera(
     SimCamera::new(config, pose, clock).map_err(|e| DaemonError::Unsupported(e.to_string()))
 }
 
-/// The camera for a detector that needs pixels: the sim camera in sim, a
-/// replay folder for `camera.source = "replay"`.
-fn image_camera(
+/// Opens the camera for a detector that needs pixels: the sim camera in
+/// sim, a replay folder for `camera.source = "replay"`, the V4L2 device.
+/// Called once at start and again by the vision pipeline whenever a
+/// failing camera is reopened.
+fn image_camera_opener(
     cfg: &Config,
     chain: Option<&MockChain>,
     arm: crate::kinematics::Arm<4>,
     clock: &Arc<dyn Clock>,
-) -> Result<Box<dyn Camera>, DaemonError> {
+) -> Result<CameraOpener, DaemonError> {
     use crate::config::CameraSource;
+    let unsupported = |e: CameraError| DaemonError::Unsupported(e.to_string());
     match (cfg.camera.source, chain) {
         (CameraSource::Sim, Some(chain)) => {
-            Ok(Box::new(sim_camera(cfg, chain, arm, clock.clone())?))
+            let (cfg, state, clock) = (cfg.clone(), chain.arm(), clock.clone());
+            // Fail now, at start-up, on a config the renderer refuses.
+            sim_camera_on(&cfg, state.clone(), arm, clock.clone())?;
+            Ok(Box::new(move || {
+                sim_camera_on(&cfg, state.clone(), arm, clock.clone())
+                    .map(|c| Box::new(c) as Box<dyn Camera>)
+                    .map_err(|e| CameraError::Open {
+                        source_name: "sim".into(),
+                        reason: e.to_string(),
+                    })
+            }))
         }
         (CameraSource::Replay, _) => {
-            let dir = cfg.camera.replay_path.as_ref().ok_or_else(|| {
+            let dir = cfg.camera.replay_path.clone().ok_or_else(|| {
                 DaemonError::Unsupported(
                     "camera.source = \"replay\" needs camera.replay_path".into(),
                 )
             })?;
-            let cam = crate::camera::replay::ReplayCamera::open(dir, true)
-                .map_err(|e| DaemonError::Unsupported(e.to_string()))?;
-            Ok(Box::new(cam))
+            let open = move || {
+                crate::camera::replay::ReplayCamera::open(&dir, true)
+                    .map(|c| Box::new(c) as Box<dyn Camera>)
+            };
+            open().map_err(unsupported)?;
+            Ok(Box::new(open))
         }
         (CameraSource::V4l2, _) => {
             use crate::camera::v4l2::{PixelFormat as V4l2Format, V4l2Camera, V4l2Config};
@@ -228,17 +264,24 @@ fn image_camera(
                 timeout: Duration::from_millis(u64::from(c.timeout_ms)),
                 buffers: 4,
             };
+            let device = c.device.clone();
+            let open = move || V4l2Camera::open(&v).map(|c| Box::new(c) as Box<dyn Camera>);
             // CameraError::Open names the device path.
-            let cam = V4l2Camera::open(&v).map_err(|e| {
-                DaemonError::Unsupported(format!("camera.device {}: {e}", c.device.display()))
+            open().map_err(|e| {
+                DaemonError::Unsupported(format!("camera.device {}: {e}", device.display()))
             })?;
-            Ok(Box::new(cam))
+            Ok(Box::new(open))
         }
         (CameraSource::Sim, None) => Err(DaemonError::Unsupported(
             "camera.source = \"sim\" needs the simulator (--sim)".into(),
         )),
     }
 }
+
+/// Consecutive failed grabs after which the vision pipeline closes the
+/// camera and reopens it with back-off: two timeouts (1 s at the default
+/// `camera.timeout_ms`) is a stall, not a slow frame.
+const CAMERA_REOPEN_AFTER_ERRORS: u32 = 2;
 
 /// How long `build` waits for the external mock's first arm sample (it
 /// publishes about every millisecond once running).
@@ -267,6 +310,8 @@ const TELEMETRY_QUEUE: usize = 256;
 /// overrun rather than a bus fault. Lockstep does not care about wall time.
 const SIM_DEADLINE_LOCKSTEP_US: u32 = 500_000;
 const SIM_DEADLINE_REALTIME_US: u32 = 20_000;
+/// Goal records the in-process mock keeps in real time (~25 s at 200 Hz).
+const SIM_REALTIME_GOAL_LOG: usize = 20_000;
 
 impl Daemon {
     /// Build every part from `cfg`; `extra_sink` also receives each State.
@@ -310,10 +355,32 @@ impl Daemon {
                     .iter()
                     .map(|l| (l[0], l[1]))
                     .collect(),
+                // Real time: nobody audits the goal log of a long run, so
+                // keep only the last seconds (memory stays flat in a soak).
+                goal_log_capacity: if opts.lockstep {
+                    ChainConfig::default().goal_log_capacity
+                } else {
+                    SIM_REALTIME_GOAL_LOG
+                },
                 ..ChainConfig::default()
             };
             let time: Arc<dyn ibvs_sim::TimeSource> = clock.clone();
             let chain = MockChain::spawn(chain_cfg, time)?;
+            if let Some(path) = &cfg.sim.fault_plan {
+                let plan = ibvs_sim::fault::FaultPlan::load(path)
+                    .map_err(|e| DaemonError::Unsupported(format!("sim.fault_plan: {e}")))?;
+                // Plan times are seconds after start; the chain's are the clock's.
+                let t0 = clock.now();
+                let handle = chain.faults();
+                for f in &plan.faults {
+                    handle.schedule(t0 + Duration::from_secs_f64(f.at_s), f.fault.clone());
+                }
+                tracing::info!(
+                    "sim.fault_plan {}: {} faults scheduled",
+                    path.display(),
+                    plan.faults.len()
+                );
+            }
             dcfg.port = chain.tty_path().to_path_buf();
             dcfg.cycle_deadline_us = if opts.lockstep {
                 SIM_DEADLINE_LOCKSTEP_US
@@ -333,7 +400,7 @@ impl Daemon {
         let (writer, reader) = mailbox(None);
         let frame_period = (!opts.lockstep)
             .then(|| Duration::from_secs_f64(1.0 / f64::from(cfg.camera.frame_rate.max(1))));
-        let (detector, camera, truth_faults): (Box<dyn KeypointDetector>, _, _) =
+        let (detector, open_camera, truth_faults): (Box<dyn KeypointDetector>, CameraOpener, _) =
             match cfg.detector.kind {
                 DetectorKind::Truth => {
                     let arm_state = match &chain {
@@ -342,14 +409,18 @@ impl Daemon {
                     };
                     let d = TruthDetector::new(arm_state, arm, k, target);
                     let f = d.faults();
-                    let cam: Box<dyn Camera> = if let (true, Some(chain)) = (opts.render, &chain) {
-                        Box::new(sim_camera(cfg, chain, arm, clock.clone())?)
+                    let cam: CameraOpener = if let (true, Some(chain)) = (opts.render, &chain) {
+                        let mut sim_cfg = cfg.clone();
+                        sim_cfg.camera.source = crate::config::CameraSource::Sim;
+                        image_camera_opener(&sim_cfg, Some(chain), arm, &clock)?
                     } else {
-                        Box::new(StampCamera::new(
-                            clock.clone(),
-                            [k.width, k.height],
-                            frame_period,
-                        ))
+                        let (clock, size) = (clock.clone(), [k.width, k.height]);
+                        Box::new(move || {
+                            Ok(
+                                Box::new(StampCamera::new(clock.clone(), size, frame_period))
+                                    as Box<dyn Camera>,
+                            )
+                        })
                     };
                     (Box::new(d), cam, Some(f))
                 }
@@ -359,7 +430,7 @@ impl Daemon {
                         .map_err(|e| DaemonError::Unsupported(e.to_string()))?;
                     (
                         Box::new(onnx),
-                        image_camera(cfg, chain.as_ref(), arm, &clock)?,
+                        image_camera_opener(cfg, chain.as_ref(), arm, &clock)?,
                         None,
                     )
                 }
@@ -372,7 +443,7 @@ impl Daemon {
                         .map_err(|e| DaemonError::Unsupported(e.to_string()))?;
                     (
                         Box::new(quad),
-                        image_camera(cfg, chain.as_ref(), arm, &clock)?,
+                        image_camera_opener(cfg, chain.as_ref(), arm, &clock)?,
                         None,
                     )
                 }
@@ -382,7 +453,7 @@ impl Daemon {
                         .map_err(|e| DaemonError::Unsupported(e.to_string()))?;
                     (
                         Box::new(tags),
-                        image_camera(cfg, chain.as_ref(), arm, &clock)?,
+                        image_camera_opener(cfg, chain.as_ref(), arm, &clock)?,
                         None,
                     )
                 }
@@ -390,8 +461,26 @@ impl Daemon {
         let true_error = chain
             .as_ref()
             .map(|c| TrueError::new(c.arm(), arm, k, target));
+        // Fault campaign hooks: wrappers only when asked for.
+        let timeout = Duration::from_millis(u64::from(cfg.camera.timeout_ms));
+        let mut open_camera = match &opts.camera_faults {
+            Some(h) => faulty_opener(open_camera, h.clone(), clock.clone(), timeout, cfg.sim.seed),
+            None => open_camera,
+        };
+        let detector: Box<dyn KeypointDetector> = match &opts.detector_faults {
+            Some(h) => Box::new(FaultyDetector::new(detector, h.clone())),
+            None => detector,
+        };
+        let camera = open_camera().map_err(|e| DaemonError::Unsupported(e.to_string()))?;
         let mut pipeline = VisionPipeline::new(camera, detector, writer);
         pipeline.set_busy_work(opts.vision_load);
+        pipeline.set_reopen(Reopen {
+            open: open_camera,
+            clock: clock.clone(),
+            backoff: Duration::from_millis(u64::from(cfg.camera.reopen_backoff_ms)),
+            backoff_max: Duration::from_millis(u64::from(cfg.camera.reopen_backoff_max_ms)),
+            after_errors: CAMERA_REOPEN_AFTER_ERRORS,
+        });
         let vision_flags = pipeline.flags();
 
         // Controller and goal.
@@ -483,7 +572,7 @@ impl Daemon {
             bus: Box::new(bus) as Box<dyn LoopBus>,
             tracker,
             vision: loop_vision,
-            vision_flags,
+            vision_flags: vision_flags.clone(),
             controller,
             goal,
             sink: Box::new(sinks),
@@ -500,6 +589,7 @@ impl Daemon {
             ctl_server,
             loop_cfg: cfg.control_loop.clone(),
             true_error,
+            vision_flags,
         })
     }
 
@@ -531,6 +621,11 @@ impl Daemon {
     /// joints).
     pub fn true_error(&self) -> Option<&TrueError> {
         self.true_error.as_ref()
+    }
+
+    /// The vision side's fault flags and counters (camera errors, reopens).
+    pub fn vision_flags(&self) -> &VisionFlags {
+        &self.vision_flags
     }
 
     /// The shared clock.
