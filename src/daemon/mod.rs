@@ -310,8 +310,8 @@ const TELEMETRY_QUEUE: usize = 256;
 /// overrun rather than a bus fault. Lockstep does not care about wall time.
 const SIM_DEADLINE_LOCKSTEP_US: u32 = 500_000;
 const SIM_DEADLINE_REALTIME_US: u32 = 20_000;
-/// Goal records the in-process mock keeps in real time (~25 s at 200 Hz).
-const SIM_REALTIME_GOAL_LOG: usize = 20_000;
+/// Goal records the in-process mock keeps in real time (5 s at 200 Hz).
+const SIM_REALTIME_GOAL_LOG: usize = 4_000;
 
 impl Daemon {
     /// Build every part from `cfg`; `extra_sink` also receives each State.
