@@ -108,6 +108,11 @@ pub struct RunOptions {
     /// Fault campaign: wrap the detector so this handle can make it fail or
     /// swap it for another mid-run.
     pub detector_faults: Option<DetectorFaults>,
+    /// Sim only: the bus transaction deadline against the mock instead of
+    /// the built-in one (500 ms in lockstep, where wall time does not
+    /// matter — except to a test that makes a servo silent on purpose and
+    /// then waits out that deadline every cycle).
+    pub sim_reply_deadline: Option<Duration>,
 }
 
 /// What a finished run measured.
@@ -382,10 +387,10 @@ impl Daemon {
                 );
             }
             dcfg.port = chain.tty_path().to_path_buf();
-            dcfg.cycle_deadline_us = if opts.lockstep {
-                SIM_DEADLINE_LOCKSTEP_US
-            } else {
-                dcfg.cycle_deadline_us.max(SIM_DEADLINE_REALTIME_US)
+            dcfg.cycle_deadline_us = match opts.sim_reply_deadline {
+                Some(d) => u32::try_from(d.as_micros()).unwrap_or(u32::MAX).max(1),
+                None if opts.lockstep => SIM_DEADLINE_LOCKSTEP_US,
+                None => dcfg.cycle_deadline_us.max(SIM_DEADLINE_REALTIME_US),
             };
             // verify_goals stays on: in lockstep it is the barrier that
             // makes the mock apply a goal before stepped time moves on.
