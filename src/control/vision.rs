@@ -235,6 +235,20 @@ impl VisionPipeline {
             self.camera_failed(&e);
             return true;
         }
+        if w != 0
+            && let Some(d) = noise_level(&self.frame)
+            && d > NOISE_MEAN_ABS_DIFF
+        {
+            let e = CameraError::BadFrame {
+                source_name: camera.name().to_owned(),
+                reason: format!(
+                    "frame looks like noise (mean |difference| of neighbouring pixels {d:.0} \
+                     of 255): a corrupted transfer, not an image"
+                ),
+            };
+            self.camera_failed(&e);
+            return true;
+        }
         if self.consecutive_errors > 0 {
             tracing::info!(
                 "camera delivers again after {} failed grabs",
@@ -359,6 +373,35 @@ impl VisionPipeline {
     }
 }
 
+/// Mean absolute difference between horizontally neighbouring pixels
+/// (green channel) above which a frame is taken for noise: independent
+/// uniform bytes give 85, camera and rendered images of a table scene a
+/// few units (their neighbours are strongly correlated), so a detector is
+/// never asked to find corners in a corrupted frame — it might (a Canny
+/// quadrilateral in noise is a consistent, plausible-looking quad).
+pub const NOISE_MEAN_ABS_DIFF: f64 = 50.0;
+
+/// Mean |g(x+1, y) − g(x, y)| over a sparse grid (every 4th row, every
+/// 3rd column): about 5000 samples at 320×180. None for frames too small
+/// to judge or whose buffer is short.
+pub fn noise_level(frame: &Frame) -> Option<f64> {
+    let (w, h) = (frame.width as usize, frame.height as usize);
+    if w < 8 || h < 8 || frame.rgb.len() < 3 * w * h {
+        return None;
+    }
+    let (mut sum, mut n) = (0u64, 0u64);
+    for y in (0..h).step_by(4) {
+        let row = &frame.rgb[3 * w * y..3 * w * (y + 1)];
+        for x in (0..w - 1).step_by(3) {
+            let a = row[3 * x + 1];
+            let b = row[3 * (x + 1) + 1];
+            sum += u64::from(a.abs_diff(b));
+            n += 1;
+        }
+    }
+    Some(sum as f64 / n as f64)
+}
+
 /// A vision thread and its stop switch.
 #[derive(Debug)]
 pub struct VisionThread {
@@ -396,5 +439,38 @@ impl Drop for VisionThread {
         if let Some(h) = self.handle.take() {
             let _ = h.join();
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn noise_is_told_from_images() {
+        let mut f = Frame::new(320, 180);
+        // A smooth gradient with a sharp-edged bright rectangle.
+        for y in 0..180usize {
+            for x in 0..320usize {
+                let v = if (100..200).contains(&x) && (50..120).contains(&y) {
+                    230
+                } else {
+                    (x / 3 + y / 4) as u8
+                };
+                f.rgb[3 * (320 * y + x)..3 * (320 * y + x) + 3].fill(v);
+            }
+        }
+        let smooth = noise_level(&f).unwrap();
+        assert!(smooth < 10.0, "{smooth}");
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        for b in &mut f.rgb {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            *b = (state >> 32) as u8;
+        }
+        let noisy = noise_level(&f).unwrap();
+        assert!(noisy > NOISE_MEAN_ABS_DIFF, "{noisy}");
+        assert!(noise_level(&Frame::new(0, 0)).is_none());
     }
 }
