@@ -5,7 +5,7 @@
 
 mod fault_common;
 
-use fault_common::{Lockstep, Row, campaign_config, flag_names, mode_trace, record};
+use fault_common::{Lockstep, Row, campaign_config, flag_names, record};
 use ibvs_sim::camera_fault::CameraFault;
 use ibvsd::config::DetectorKind;
 use ibvsd::telemetry::{Mode, fault};

@@ -101,7 +101,13 @@ impl Drop for Dir {
 }
 
 /// `ibvsd ctl ARGS` as uid/gid with exactly `groups`, while `l` cycles.
-fn ctl_as(l: &mut Lockstep, socket: &Path, who: (u32, u32), groups: &[u32], args: &[&str]) -> Output {
+fn ctl_as(
+    l: &mut Lockstep,
+    socket: &Path,
+    who: (u32, u32),
+    groups: &[u32],
+    args: &[&str],
+) -> Output {
     let mut cmd = Command::new("setpriv");
     cmd.arg(format!("--reuid={}", who.0))
         .arg(format!("--regid={}", who.1));
@@ -154,7 +160,11 @@ fn a_disallowed_user_cannot_start_the_arm() {
     // Gate 1: socket mode 0660, group ctl.group.
     let o = ctl_as(&mut l, &sock, ids.outsider, &[], &["start"]);
     assert_eq!(o.status.code(), Some(1), "{}", text(&o));
-    assert!(text(&o).contains("permission denied connecting"), "{}", text(&o));
+    assert!(
+        text(&o).contains("permission denied connecting"),
+        "{}",
+        text(&o)
+    );
     // Gate 2: the socket opened to everyone by mistake: SO_PEERCRED.
     std::fs::set_permissions(&sock, std::fs::Permissions::from_mode(0o666)).unwrap();
     let mut refusals = Vec::new();
@@ -164,7 +174,10 @@ fn a_disallowed_user_cannot_start_the_arm() {
         let reply: serde_json::Value = serde_json::from_slice(&o.stdout).expect("reply JSON");
         assert_eq!(reply["ok"], false);
         let msg = reply["message"].as_str().unwrap().to_owned();
-        assert!(msg.contains(&format!("uid {} not in group {GROUP}", ids.outsider.0)), "{msg}");
+        assert!(
+            msg.contains(&format!("uid {} not in group {GROUP}", ids.outsider.0)),
+            "{msg}"
+        );
         refusals.push(msg);
     }
     l.run(100);
@@ -210,7 +223,10 @@ fn an_allowed_user_can_start_the_arm() {
     .with_outcome(&o);
     row.cycles_to_safe = None;
     row.nonzero_allowed = "yes: an accepted start servoes";
-    row.observed = format!("accepted: \"{}\"; servoing", reply["message"].as_str().unwrap());
+    row.observed = format!(
+        "accepted: \"{}\"; servoing",
+        reply["message"].as_str().unwrap()
+    );
     row.wall_ms = Some(l.wall_ms());
     record(&row);
 }

@@ -34,7 +34,7 @@ fn key_lines(text: &str) -> Vec<(usize, String)> {
             let l = l.split('#').next().unwrap().trim();
             let (k, v) = l.split_once('=')?;
             let (k, v) = (k.trim(), v.trim());
-            let single = !v.is_empty() && !(v.starts_with('[') && !v.ends_with(']'));
+            let single = !v.is_empty() && (!v.starts_with('[') || v.ends_with(']'));
             (k.chars()
                 .all(|c| c.is_ascii_lowercase() || c == '_' || c.is_ascii_digit())
                 && !k.is_empty()

@@ -32,7 +32,10 @@ fn library() -> PathBuf {
     )
     .output()
     .expect("run scripts/find-ort");
-    assert!(out.status.success(), "ONNX Runtime not installed (scripts/setup)");
+    assert!(
+        out.status.success(),
+        "ONNX Runtime not installed (scripts/setup)"
+    );
     PathBuf::from(String::from_utf8(out.stdout).unwrap().trim())
 }
 
@@ -53,7 +56,10 @@ fn start_up_refused(model_name: &str, fault_text: &str, test: &str, must_say: &[
         Err(e) => e.to_string(),
     };
     for s in must_say {
-        assert!(err.contains(s), "{model_name}: error does not say {s:?}: {err}");
+        assert!(
+            err.contains(s),
+            "{model_name}: error does not say {s:?}: {err}"
+        );
     }
     let mut row = Row::new("model", fault_text, test, "reject");
     row.observed = format!("start-up refused: {err}");

@@ -102,7 +102,10 @@ fn wait_exit(p: &mut Proc, timeout: Duration) -> std::process::ExitStatus {
         if let Some(s) = p.0.try_wait().unwrap() {
             return s;
         }
-        assert!(Instant::now() < end, "daemon did not exit within {timeout:?}");
+        assert!(
+            Instant::now() < end,
+            "daemon did not exit within {timeout:?}"
+        );
         std::thread::sleep(Duration::from_millis(5));
     }
 }
@@ -234,7 +237,13 @@ fn sigkilled_daemon_is_stopped_by_the_bus_watchdog_in_lockstep() {
 fn cpu_hog_on_both_cores_is_ridden_through_safely() {
     let _serial = serial();
     let dir = Dir::new();
-    let (path, _cfg) = config(&dir.0);
+    let (_, mut cfg) = config(&dir.0);
+    // As on the robot (config/omx.toml): the control thread alone at
+    // SCHED_FIFO, so the hogs compete with everything but the loop. Needs
+    // root (CI); otherwise the daemon warns and runs at normal priority.
+    cfg.control_loop.rt_priority = 50;
+    let path = dir.0.join("hog.toml");
+    std::fs::write(&path, cfg.to_toml_string().unwrap()).unwrap();
     let csv = dir.0.join("run.csv");
     let stop = std::sync::Arc::new(AtomicBool::new(false));
     let hogs: Vec<_> = (0..2)
@@ -249,7 +258,10 @@ fn cpu_hog_on_both_cores_is_ridden_through_safely() {
         })
         .collect();
     let t0 = Instant::now();
-    let mut d = spawn(&path, &["--duration", "8", "--record", csv.to_str().unwrap()]);
+    let mut d = spawn(
+        &path,
+        &["--duration", "8", "--record", csv.to_str().unwrap()],
+    );
     let status = wait_exit(&mut d, Duration::from_secs(120));
     stop.store(true, Ordering::Relaxed);
     for h in hogs {
@@ -281,9 +293,9 @@ fn cpu_hog_on_both_cores_is_ridden_through_safely() {
     let faults = states.iter().filter(|s| s.mode() == Mode::Fault).count();
     let mut row = Row::new(
         "process",
-        "CPU hog: 2 busy threads at normal priority on both cores, 8 s run",
+        "CPU hog: 2 busy threads (normal priority) on both cores, 8 s real-time run, control thread SCHED_FIFO 50",
         "fault_process.rs::cpu_hog_on_both_cores_is_ridden_through_safely",
-        "ride through",
+        "ride through (or fault, never an unsafe command)",
     );
     row.nonzero_allowed = "yes, while servoing; none outside servoing (checked in the record)";
     row.observed = format!(
@@ -295,7 +307,15 @@ fn cpu_hog_on_both_cores_is_ridden_through_safely() {
         mode_trace(&states)
     );
     row.wall_ms = Some(wall.as_secs_f64() * 1e3);
-    row.notes = "daemon without SCHED_FIFO (sim config): overruns and lateness are the VM's".into();
+    row.notes = format!(
+        "the in-process mock and the vision thread stay at normal priority and share the \
+         cores with the hogs{}",
+        if fault_common::is_root() {
+            ""
+        } else {
+            "; not root: no SCHED_FIFO"
+        }
+    );
     record(&row);
 }
 
@@ -347,7 +367,9 @@ fn the_daemon_opens_no_network_socket() {
         "parsing check: the ctl socket's inode is in /proc/net/unix"
     );
     let mut network = Vec::new();
-    for t in ["tcp", "tcp6", "udp", "udp6", "udplite", "udplite6", "raw", "raw6"] {
+    for t in [
+        "tcp", "tcp6", "udp", "udp6", "udplite", "udplite6", "raw", "raw6",
+    ] {
         let inodes = table_inodes(pid, t);
         for i in mine.intersection(&inodes) {
             network.push(format!("{t}:{i}"));
@@ -358,7 +380,10 @@ fn the_daemon_opens_no_network_socket() {
         .iter()
         .filter(|i| !unix.contains(i) && !netlink.contains(i))
         .collect();
-    assert!(other.is_empty(), "sockets neither unix nor netlink: {other:?}");
+    assert!(
+        other.is_empty(),
+        "sockets neither unix nor netlink: {other:?}"
+    );
     // SAFETY: kill(2) on our own child's pid.
     assert_eq!(unsafe { libc::kill(pid as i32, libc::SIGTERM) }, 0);
     assert!(wait_exit(&mut d, Duration::from_secs(30)).success());

@@ -234,7 +234,10 @@ fn hardware_error_row(id: u8, bits: u8, name: &str, test: &str) {
     assert_ne!(l.faults() & fault::SERVO_HARDWARE, 0);
     assert_held_in_fault(&mut l, 100, name);
     let o = l.outcome(N);
-    assert_eq!(o.cycles_to_safe, 0, "no non-zero goal after the fault: {o:?}");
+    assert_eq!(
+        o.cycles_to_safe, 0,
+        "no non-zero goal after the fault: {o:?}"
+    );
     // Latched: start refuses until the servo is rebooted.
     let r = l.ask(Request::Start);
     assert!(!r.ok && r.message.contains(&id.to_string()), "{r:?}");
@@ -328,7 +331,12 @@ fn rebooted_servo_is_detected_and_only_start_reinitialises_it() {
         .run_until(2 * u64::from(every), |s| s.mode() == Mode::Fault)
         .expect("detected by the health read");
     assert!(n <= u64::from(every), "within one health period: {n}");
-    assert_ne!(l.faults() & fault::SERVO_RESET, 0, "{}", flag_names(l.faults()));
+    assert_ne!(
+        l.faults() & fault::SERVO_RESET,
+        0,
+        "{}",
+        flag_names(l.faults())
+    );
     let o = l.outcome(N);
     // Never automatically back into motion: 2 s of zeros, torque still off.
     assert_held_in_fault(&mut l, 400, "rebooted");
