@@ -557,7 +557,7 @@ fn resolved_toml_round_trips() {
 #[test]
 fn unset_optionals_are_listed() {
     let c = Config::default();
-    assert_eq!(c.unset_optional_keys().len(), 6);
+    assert_eq!(c.unset_optional_keys().len(), 7);
     let c = parse("[ctl]\ngroup = \"ibvsd\"\n[loop]\ncpu_affinity = [1]\n").unwrap();
     let unset = c.unset_optional_keys();
     assert!(!unset.contains(&"ctl.group") && !unset.contains(&"loop.cpu_affinity"));
