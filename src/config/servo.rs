@@ -62,7 +62,8 @@ pub struct ServoConfig {
     /// every this many ms while the loop runs: a servo that rebooted or
     /// lost power answers the per-cycle traffic normally but has torque off
     /// and its watchdog disarmed, which only this read shows (fault mode;
-    /// `ctl start` re-initialises). 0 turns it off. Default 500.
+    /// `ctl start` re-initialises). 0 turns it off. Default 200 (every 40th
+    /// cycle at 200 Hz: one longer bus transaction, ≈ 4 ms at 1 Mbps).
     pub health_period_ms: u32,
 }
 
@@ -78,7 +79,7 @@ impl Default for ServoConfig {
             return_delay_us: 0,
             bus_watchdog_ms: 100,
             cycle_deadline_us: 3000,
-            health_period_ms: 500,
+            health_period_ms: 200,
         }
     }
 }
