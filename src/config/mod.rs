@@ -142,6 +142,7 @@ impl Config {
                 "safety.max_camera_angular_accel_rad_s2",
                 self.safety.max_camera_angular_accel_rad_s2.is_none(),
             ),
+            ("sim.fault_plan", self.sim.fault_plan.is_none()),
         ]
         .into_iter()
         .filter_map(|(k, unset)| unset.then_some(k))

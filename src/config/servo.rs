@@ -63,6 +63,13 @@ pub struct ServoConfig {
     pub gripper_open_ticks: i32,
     /// Gripper Goal Position when closed, ticks. Default 2348.
     pub gripper_closed_ticks: i32,
+    /// Read every joint servo's health (torque, hardware error, watchdog)
+    /// every this many ms while the loop runs: a servo that rebooted or
+    /// lost power answers the per-cycle traffic normally but has torque off
+    /// and its watchdog disarmed, which only this read shows (fault mode;
+    /// `ctl start` re-initialises). 0 turns it off. Default 200 (every 40th
+    /// cycle at 200 Hz: one longer bus transaction, ≈ 4 ms at 1 Mbps).
+    pub health_period_ms: u32,
 }
 
 impl Default for ServoConfig {
@@ -79,6 +86,7 @@ impl Default for ServoConfig {
             cycle_deadline_us: 3000,
             gripper_open_ticks: 2048 - 300,
             gripper_closed_ticks: 2048 + 300,
+            health_period_ms: 200,
         }
     }
 }
@@ -150,6 +158,12 @@ impl ServoConfig {
                     "{w} ms would trip between two cycles ({period_ms} ms apart); use more or 0 (off)"
                 )
             },
+        )?;
+        in_range(
+            "servo.health_period_ms",
+            self.health_period_ms,
+            0,
+            3_600_000,
         )?;
         let deadline_s = f64::from(self.cycle_deadline_us) * 1e-6;
         ensure(
