@@ -1,0 +1,213 @@
+//! Stop-gap dataset writer for the training package (`train/`): renders
+//! seeded scenes in the dataset format of `ibvsd dataset generate`
+//! (`images/NNNNN.png`, `labels.csv`, `frames.csv`, `splits/*.txt`), and can
+//! write the frozen test set (`sim/testsets/v1.json`) as images in the same
+//! format so the Python evaluation can score a model on exactly those images.
+//!
+//! The product generator is `ibvsd dataset generate`; this example exists so
+//! the training loop and its CI step do not depend on it. Images are drawn
+//! like the v1 test set (the same subsets, the same pose family) but from a
+//! different seed and with wider distance/tilt ranges, so the frozen test set
+//! stays unseen.
+//!
+//! ```text
+//! cargo run --release -p ibvs-sim --example train_dataset -- --count 20000 --seed 1 --out data/train
+//! cargo run --release -p ibvs-sim --example train_dataset -- --testset sim/testsets/v1.json --out data/v1
+//! ```
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use ibvs_sim::render::testset::{self, MotionSpec, PoseSpec, TestImage};
+use ibvs_sim::render::{Intrinsics, RENDERER_VERSION, SceneParams, look_at_pose};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// Folds written to `splits/fold{1..FOLDS}.txt`.
+const FOLDS: usize = 7;
+/// Share of images in `splits/test.txt` (the rest is `train.txt`).
+const TEST_SHARE: f64 = 0.1;
+/// Every corner at least this far inside the image (px), as in the test set.
+const MARGIN_PX: f64 = 4.0;
+
+struct Args {
+    count: usize,
+    seed: u64,
+    out: PathBuf,
+    testset: Option<PathBuf>,
+}
+
+fn parse_args() -> Result<Args> {
+    let mut a = Args {
+        count: 1000,
+        seed: 1,
+        out: PathBuf::new(),
+        testset: None,
+    };
+    let mut it = std::env::args().skip(1);
+    while let Some(k) = it.next() {
+        let mut v = || it.next().with_context(|| format!("{k}: missing value"));
+        match k.as_str() {
+            "--count" => a.count = v()?.parse().context("--count")?,
+            "--seed" => a.seed = v()?.parse().context("--seed")?,
+            "--out" => a.out = PathBuf::from(v()?),
+            "--testset" => a.testset = Some(PathBuf::from(v()?)),
+            _ => bail!("unknown argument {k} (--count N --seed S --out DIR [--testset FILE])"),
+        }
+    }
+    if a.out.as_os_str().is_empty() {
+        bail!("--out DIR is required");
+    }
+    Ok(a)
+}
+
+/// One training image drawn like `testset::generate_v1`, wider ranges.
+/// `general` is not a test subset: `testset::subset_ranges` gives it the
+/// default scene ranges (the general mix).
+fn draw(rng: &mut ChaCha8Rng, k: Intrinsics, id: usize) -> TestImage {
+    loop {
+        let subset = match rng.random_range(0..10) {
+            0..=3 => "general",
+            4 => "clean",
+            5 => "low_light",
+            6 => "shadow_corner",
+            7 => "distractors",
+            8 => "motion_blur",
+            _ => "steep_view",
+        };
+        let seed: u64 = rng.random();
+        let scene = SceneParams::random(seed, &testset::subset_ranges(subset));
+        let Some(bag) = scene.bag().cloned() else {
+            continue;
+        };
+        let (tilt_lo, tilt_hi) = if subset == "steep_view" {
+            (0.5, 1.0)
+        } else {
+            (0.0, 0.7)
+        };
+        for _ in 0..200 {
+            let d = rng.random_range(0.10..0.40);
+            let tilt = rng.random_range(tilt_lo..tilt_hi);
+            let az = std::f64::consts::PI + rng.random_range(-1.4..1.4);
+            let roll = rng.random_range(-0.6..0.6);
+            let aim = [
+                bag.center[0] + rng.random_range(-0.025..0.025),
+                bag.center[1] + rng.random_range(-0.025..0.025),
+                0.0,
+            ];
+            let pose = look_at_pose(aim, d, tilt, az, roll);
+            let mut t = TestImage {
+                id: format!("{id:05}"),
+                subset: subset.to_owned(),
+                seed,
+                pose: PoseSpec::from_isometry(&pose),
+                motion: None,
+                intrinsics: Some(k),
+                renderer_version: RENDERER_VERSION,
+            };
+            let gt = testset::ground_truth(&t);
+            let inside = gt.corners.iter().all(|c| {
+                c[0] >= MARGIN_PX
+                    && c[0] <= f64::from(k.width) - MARGIN_PX
+                    && c[1] >= MARGIN_PX
+                    && c[1] <= f64::from(k.height) - MARGIN_PX
+            });
+            if !inside {
+                continue;
+            }
+            if subset == "motion_blur" || rng.random_bool(0.1) {
+                t.motion = Some(MotionSpec {
+                    twist: [
+                        rng.random_range(-0.12..0.12),
+                        rng.random_range(-0.12..0.12),
+                        rng.random_range(-0.05..0.05),
+                        rng.random_range(-0.6..0.6),
+                        rng.random_range(-0.6..0.6),
+                        rng.random_range(-0.3..0.3),
+                    ],
+                    exposure_s: rng.random_range(0.004..0.02),
+                });
+            }
+            return t;
+        }
+    }
+}
+
+fn write_dataset(out: &Path, images: &[TestImage], split_seed: u64) -> Result<()> {
+    let img_dir = out.join("images");
+    std::fs::create_dir_all(&img_dir).with_context(|| format!("{}", img_dir.display()))?;
+    std::fs::create_dir_all(out.join("splits"))?;
+    let mut labels = String::from("file,x1,y1,x2,y2,x3,y3,x4,y4\n");
+    let mut frames = String::from("file,trajectory,subset,seed\n");
+    let mut files = Vec::with_capacity(images.len());
+    for (i, t) in images.iter().enumerate() {
+        let k = t.intrinsics.unwrap_or_else(Intrinsics::zed_mini_320x180);
+        let mut buf = vec![0u8; 3 * k.width as usize * k.height as usize];
+        let gt =
+            testset::render_test_image(t, &mut buf).with_context(|| format!("render {}", t.id))?;
+        let file = format!("images/{i:05}.png");
+        image::save_buffer(
+            out.join(&file),
+            &buf,
+            k.width,
+            k.height,
+            image::ColorType::Rgb8,
+        )
+        .with_context(|| format!("write {file}"))?;
+        let rel = gt.relative(k.width, k.height);
+        write!(labels, "{file}")?;
+        for c in rel {
+            write!(labels, ",{:.7},{:.7}", c[0], c[1])?;
+        }
+        labels.push('\n');
+        writeln!(frames, "{file},{},{},{}", t.id, t.subset, t.seed)?;
+        files.push(file);
+        if (i + 1) % 1000 == 0 {
+            eprintln!("{} / {}", i + 1, images.len());
+        }
+    }
+    std::fs::write(out.join("labels.csv"), labels)?;
+    std::fs::write(out.join("frames.csv"), frames)?;
+    // Every image is its own trajectory here, so a seeded shuffle is a valid split.
+    let mut rng = ChaCha8Rng::seed_from_u64(split_seed ^ 0x5B11_7000);
+    let mut order: Vec<usize> = (0..files.len()).collect();
+    for i in (1..order.len()).rev() {
+        order.swap(i, rng.random_range(0..=i));
+    }
+    let n_test = ((files.len() as f64) * TEST_SHARE).round() as usize;
+    let list = |ix: &[usize]| {
+        let mut v: Vec<usize> = ix.to_vec();
+        v.sort();
+        v.iter()
+            .map(|&i| format!("{}\n", files[i]))
+            .collect::<String>()
+    };
+    std::fs::write(out.join("splits/test.txt"), list(&order[..n_test]))?;
+    std::fs::write(out.join("splits/train.txt"), list(&order[n_test..]))?;
+    for f in 0..FOLDS {
+        let ix: Vec<usize> = order
+            .iter()
+            .enumerate()
+            .filter(|(j, _)| j % FOLDS == f)
+            .map(|(_, &i)| i)
+            .collect();
+        std::fs::write(out.join(format!("splits/fold{}.txt", f + 1)), list(&ix))?;
+    }
+    Ok(())
+}
+
+fn main() -> Result<()> {
+    let a = parse_args()?;
+    let images = match &a.testset {
+        Some(p) => testset::load(p).with_context(|| format!("{}", p.display()))?,
+        None => {
+            let k = Intrinsics::zed_mini_320x180();
+            let mut rng = ChaCha8Rng::seed_from_u64(a.seed);
+            (0..a.count).map(|i| draw(&mut rng, k, i)).collect()
+        }
+    };
+    write_dataset(&a.out, &images, a.seed)?;
+    eprintln!("wrote {} images to {}", images.len(), a.out.display());
+    Ok(())
+}
