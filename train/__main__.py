@@ -86,6 +86,8 @@ def main(argv=None) -> int:
 
         res, _, _ = evaluate.evaluate(a.model, a.data, a.list, limit=a.limit)
         print(metrics.format_summary(res))
+        for name, sub in res.get("subsets", {}).items():
+            print(f"  {name:>14}: {metrics.format_summary(sub)}")
         if a.json:
             with open(a.json, "w") as f:
                 json.dump(res, f, indent=2)

@@ -212,7 +212,7 @@ def normalise(x: torch.Tensor, scale: float, mean, std) -> torch.Tensor:
 
 
 def photometric(x: torch.Tensor, g: torch.Generator, strength: float = 1.0) -> torch.Tensor:
-    """Brightness, contrast, per-channel gain (colour), gamma, Gaussian
+    """Brightness, contrast, per-channel gain (colour), a tone curve, Gaussian
     noise and an occasional 3x3 blur; x in [0,255], returns [0,255]."""
     n = x.shape[0]
 
@@ -220,24 +220,27 @@ def photometric(x: torch.Tensor, g: torch.Generator, strength: float = 1.0) -> t
         return lo + (hi - lo) * torch.rand(n, *shape, generator=g)
 
     s = strength
-    x = x / 255.0
-    gamma = torch.exp(u(-0.25 * s, 0.25 * s, 1, 1, 1))
-    x = x.clamp(0, 1) ** gamma
+    x = x * (1.0 / 255.0)
+    # Tone curve x + a x (1 - x) (monotonic for |a| < 1): a gamma-like
+    # change at a fraction of the cost of a per-image pow.
+    x = x.addcmul_(x * u(-0.4 * s, 0.4 * s, 1, 1, 1), 1.0 - x)
     mean = x.mean(dim=(1, 2, 3), keepdim=True)
-    x = (x - mean) * u(1 - 0.35 * s, 1 + 0.35 * s, 1, 1, 1) + mean
-    x = x * u(1 - 0.35 * s, 1 + 0.25 * s, 1, 1, 1) * u(1 - 0.1 * s, 1 + 0.1 * s, 3, 1, 1)
-    x = x + u(-0.06 * s, 0.06 * s, 1, 1, 1)
+    # contrast c about the mean, brightness gain b, per-channel colour gain,
+    # offset o, folded into one affine pass: x*A + B.
+    c = u(1 - 0.35 * s, 1 + 0.35 * s, 1, 1, 1)
+    gain = u(1 - 0.35 * s, 1 + 0.25 * s, 1, 1, 1) * u(1 - 0.1 * s, 1 + 0.1 * s, 3, 1, 1)
+    A = c * gain
+    B = mean * (1 - c) * gain + u(-0.06 * s, 0.06 * s, 1, 1, 1)
+    x = x.mul_(A).add_(B)
     blur = torch.rand(n, generator=g) < 0.25 * s
     if blur.any():
         k = torch.tensor([1.0, 2.0, 1.0])
         k = (k[:, None] * k[None, :]) / 16.0
         k = k.expand(3, 1, 3, 3).contiguous()
-        xb = torch.nn.functional.conv2d(x[blur], k, padding=1, groups=3)
-        x = x.clone()
-        x[blur] = xb
+        x[blur] = torch.nn.functional.conv2d(x[blur], k, padding=1, groups=3)
     sigma = u(0, 0.03 * s, 1, 1, 1)
-    x = x + torch.randn(x.shape, generator=g) * sigma
-    return (x.clamp(0, 1) * 255.0).contiguous(memory_format=torch.channels_last)
+    x = x.add_(torch.randn(x.shape, generator=g).mul_(sigma))
+    return x.clamp_(0, 1).mul_(255.0).contiguous(memory_format=torch.channels_last)
 
 
 def random_flips(x: torch.Tensor, y: torch.Tensor, g: torch.Generator):

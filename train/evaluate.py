@@ -18,10 +18,32 @@ def preprocess_from(sess):
     return scale, mean, std, layout
 
 
+def subset_of(roots: str, files: list[str]) -> list[str] | None:
+    """The `subset` column of DIR/frames.csv for each file, when present."""
+    import csv
+    import os
+
+    table = {}
+    for r in roots.split(","):
+        p = os.path.join(r, "frames.csv")
+        if not os.path.exists(p):
+            return None
+        with open(p, newline="") as f:
+            for row in csv.DictReader(f):
+                if "subset" not in row:
+                    return None
+                table[row["file"]] = row["subset"]
+                table[os.path.abspath(os.path.join(r, row["file"]))] = row["subset"]
+    try:
+        return [table[f] for f in files]
+    except KeyError:
+        return None
+
+
 def evaluate(model: str, root: str, list_path: str | None, threads: int = 2, limit: int | None = None) -> dict:
     import onnxruntime as ort
 
-    ds = data.load(root, list_path)
+    ds = data.load_many(root, list_path)
     if limit:
         ds = data.Dataset(ds.root, ds.files[:limit], ds.labels[:limit])
     so = ort.SessionOptions()
@@ -35,6 +57,12 @@ def evaluate(model: str, root: str, list_path: str | None, threads: int = 2, lim
         x = x[None] if layout == "NHWC" else x.transpose(2, 0, 1)[None]
         preds[i] = sess.run(["corners"], {"image": np.ascontiguousarray(x, np.float32)})[0].reshape(8)
     s = metrics.summary(preds, ds.labels)
+    subsets = subset_of(root, ds.files)
+    if subsets:
+        s["subsets"] = {}
+        for name in sorted(set(subsets)):
+            ix = [i for i, v in enumerate(subsets) if v == name]
+            s["subsets"][name] = metrics.summary(preds[ix], ds.labels[ix])
     s["model"] = model
     s["data"] = root
     s["list"] = list_path
