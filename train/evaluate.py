@@ -19,7 +19,7 @@ def preprocess_from(sess):
 
 
 def subset_of(roots: str, files: list[str]) -> list[str] | None:
-    """The `subset` column of DIR/frames.csv for each file, when present."""
+    """The `condition` (or `subset`) column of DIR/frames.csv per file, when present."""
     import csv
     import os
 
@@ -30,10 +30,11 @@ def subset_of(roots: str, files: list[str]) -> list[str] | None:
             return None
         with open(p, newline="") as f:
             for row in csv.DictReader(f):
-                if "subset" not in row:
+                name = row.get("condition") or row.get("subset")
+                if name is None:
                     return None
-                table[row["file"]] = row["subset"]
-                table[os.path.abspath(os.path.join(r, row["file"]))] = row["subset"]
+                table[row["file"]] = name
+                table[os.path.abspath(os.path.join(r, row["file"]))] = name
     try:
         return [table[f] for f in files]
     except KeyError:

@@ -186,9 +186,19 @@ class RTNet(nn.Module):
         return self.forward_all(x)[0]
 
 
+# Heatmap spread (px, sqrt of the x and y variances summed) at which the score
+# is 1/e. Trained maps are ~4-6 px wide (the auxiliary target is a 1-cell
+# Gaussian): score ~0.9; the daemon's default threshold 0.5 is a spread of
+# ~13 px (e.g. two candidate peaks); a flat map scores ~0.
+
+
+SCORE_SPREAD_PX = 16.0
+
+
 class RTExport(nn.Module):
     """RTNet with both contract outputs: corners [1,8] and scores [1,4]
-    (spread of each heatmap: score = exp(-std_px / 4), 1 for a sharp peak)."""
+    (from the spread of each heatmap: exp(-(std_px / 16)^2), 1 for a sharp
+    peak)."""
 
     def __init__(self, net: RTNet):
         super().__init__()
@@ -206,7 +216,7 @@ class RTExport(nn.Module):
         vx = (px * (xs - x.unsqueeze(-1)) ** 2).sum(-1) * (W * W)
         vy = (py * (ys - y.unsqueeze(-1)) ** 2).sum(-1) * (H * H)
         std_px = torch.sqrt(vx + vy + 1e-12)
-        scores = torch.exp(-std_px / 4.0)
+        scores = torch.exp(-((std_px / SCORE_SPREAD_PX) ** 2))
         corners = torch.stack([x, y], -1).reshape(n, 8)
         return corners, scores
 

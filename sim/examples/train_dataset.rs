@@ -139,7 +139,9 @@ fn write_dataset(out: &Path, images: &[TestImage], split_seed: u64) -> Result<()
     std::fs::create_dir_all(&img_dir).with_context(|| format!("{}", img_dir.display()))?;
     std::fs::create_dir_all(out.join("splits"))?;
     let mut labels = String::from("file,x1,y1,x2,y2,x3,y3,x4,y4\n");
-    let mut frames = String::from("file,trajectory,subset,seed\n");
+    // `ibvsd dataset` columns; the pose is drawn directly (no joint angles:
+    // q = 0), every image is its own trajectory, `condition` = subset.
+    let mut frames = String::from("file,trajectory,q1,q2,q3,q4,scene_seed,source,condition\n");
     let mut files = Vec::with_capacity(images.len());
     for (i, t) in images.iter().enumerate() {
         let k = t.intrinsics.unwrap_or_else(Intrinsics::zed_mini_320x180);
@@ -161,7 +163,11 @@ fn write_dataset(out: &Path, images: &[TestImage], split_seed: u64) -> Result<()
             write!(labels, ",{:.7},{:.7}", c[0], c[1])?;
         }
         labels.push('\n');
-        writeln!(frames, "{file},{},{},{}", t.id, t.subset, t.seed)?;
+        writeln!(
+            frames,
+            "{file},{i},0,0,0,0,{},sim-look-at,{}",
+            t.seed, t.subset
+        )?;
         files.push(file);
         if (i + 1) % 1000 == 0 {
             eprintln!("{} / {}", i + 1, images.len());
