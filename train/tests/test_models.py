@@ -74,10 +74,11 @@ class Training(unittest.TestCase):
 
     def test_vgg_head_steps_reduce_the_loss(self):
         rng = np.random.default_rng(0)
-        feats = rng.standard_normal((40, 512, 5, 10)).astype(np.float16)
-        y = rng.uniform(0.2, 0.8, (40, 8)).astype(np.float32)
+        feats = (0.05 * rng.standard_normal((40, 512, 5, 10))).astype(np.float16)
+        w = rng.standard_normal((512 * 5 * 10, 8)) / 200
+        y = (0.5 + feats.reshape(40, -1).astype(np.float64) @ w).astype(np.float32)
         tr, va = fit.split_val(40, 0.1, 0)
-        cfg = dict(fit.default_cfg("vgg19-avg"), epochs=20, lr=1e-4, steps=None)
+        cfg = dict(fit.default_cfg("vgg19-avg"), epochs=20, lr=1e-5, steps=None)
         head, curves = fit.fit_head(feats, y, tr, va, cfg, None, 0)
         self.assertLess(curves[-1][2], curves[0][2])
 
