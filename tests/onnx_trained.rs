@@ -41,8 +41,14 @@ fn floats(v: &serde_json::Value, key: &str, n: usize) -> Option<Vec<f32>> {
 #[test]
 fn trained_model_matches_torch_in_the_rust_detector() {
     let (model, reference) = paths();
-    let json_path = reference.with_extension("json");
-    let png_path = reference.with_extension("png");
+    // PREFIX.json / PREFIX.png (the prefix may itself contain a dot).
+    let with_suffix = |ext: &str| {
+        let mut p = reference.clone().into_os_string();
+        p.push(ext);
+        PathBuf::from(p)
+    };
+    let json_path = with_suffix(".json");
+    let png_path = with_suffix(".png");
     let text = std::fs::read_to_string(&json_path).unwrap_or_else(|e| {
         panic!(
             "{}: {e} (run python -m train export --reference)",

@@ -9,7 +9,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 W=${1:-/tmp/ibvsd-rt}
-STEPS=${STEPS:-8000}
+STEPS=${STEPS:-11000}
 mkdir -p "$W"
 cargo build -q -p ibvs-sim --example train_dataset
 for s in 11 12; do
