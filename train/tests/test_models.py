@@ -43,6 +43,20 @@ class SoftArgmax(unittest.TestCase):
         self.assertTrue(all(not p.requires_grad for p in vgg.base.parameters()))
         self.assertIn("features.34.weight", vgg.base.state_dict())
 
+    def test_vgg_weights_load_by_torchvision_names(self):
+        src = models.VGG19Base("max")
+        with tempfile.TemporaryDirectory() as d:
+            p = os.path.join(d, "vgg19.pth")
+            sd = {k: v for k, v in src.state_dict().items()}
+            sd["classifier.0.weight"] = torch.zeros(2, 2)  # ignored
+            torch.save(sd, p)
+            dst = models.VGG19Base("avg")
+            self.assertEqual(models.load_vgg_weights(dst, p), 32)
+            self.assertTrue(torch.equal(dst.features[34].weight, src.features[34].weight))
+            torch.save({"features.0.weight": torch.zeros(64, 3, 3, 3)}, p)
+            with self.assertRaisesRegex(ValueError, "missing"):
+                models.load_vgg_weights(models.VGG19Base("avg"), p)
+
 
 def fit_args(**kw):
     a = dict(arch="rt", data=None, list="splits/train.txt", epochs=None, steps=8, batch=4, lr=None, lr_schedule=None,
