@@ -201,7 +201,8 @@ def order_corners(p: np.ndarray) -> np.ndarray:
 
 def to_tensor(batch_u8: np.ndarray) -> torch.Tensor:
     """[N,H,W,3] uint8 -> [N,3,H,W] float32 in [0,255] (channels_last)."""
-    t = torch.from_numpy(np.ascontiguousarray(batch_u8)).permute(0, 3, 1, 2).float()
+    # A copy: the cache is a read-only memmap, which torch will not wrap.
+    t = torch.from_numpy(np.array(batch_u8, dtype=np.uint8)).permute(0, 3, 1, 2).float()
     return t.contiguous(memory_format=torch.channels_last)
 
 
