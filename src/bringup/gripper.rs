@@ -2,6 +2,7 @@
 //! position mode (Operating Mode 5, whose Current Limit bounds the squeeze)
 //! and only opens and closes.
 
+use super::motion::retry;
 use std::path::Path;
 use std::time::{Duration, Instant};
 
@@ -36,33 +37,31 @@ pub fn set(
         }
     };
     let mut bus = open_bus(port, cfg.servo.baud)?;
-    bus.ping(id).map_err(err("ping"))?;
-    let mode = bus
-        .read_u8(id, ct::OPERATING_MODE)
+    retry(|| bus.ping(id)).map_err(err("ping"))?;
+    let mode = retry(|| bus.read_u8(id, ct::OPERATING_MODE))
         .map_err(err("read operating mode"))?
         .data;
     if mode != ct::MODE_CURRENT_BASED_POSITION {
-        bus.write_u8(id, ct::TORQUE_ENABLE, 0)
-            .map_err(err("torque off"))?;
-        bus.write_u8(id, ct::OPERATING_MODE, ct::MODE_CURRENT_BASED_POSITION)
+        retry(|| bus.write_u8(id, ct::TORQUE_ENABLE, 0)).map_err(err("torque off"))?;
+        retry(|| bus.write_u8(id, ct::OPERATING_MODE, ct::MODE_CURRENT_BASED_POSITION))
             .map_err(err("operating mode 5 (current-based position)"))?;
     }
-    bus.write_u8(id, ct::TORQUE_ENABLE, 1)
-        .map_err(err("torque on"))?;
+    retry(|| bus.write_u8(id, ct::TORQUE_ENABLE, 1)).map_err(err("torque on"))?;
     let goal = if open {
         cfg.servo.gripper_open_ticks
     } else {
         cfg.servo.gripper_closed_ticks
     };
-    bus.write_u32(id, ct::GOAL_POSITION, goal as u32)
-        .map_err(err("goal position"))?;
+    retry(|| bus.write_u32(id, ct::GOAL_POSITION, goal as u32)).map_err(err("goal position"))?;
     let t0 = Instant::now();
     loop {
         std::thread::sleep(Duration::from_millis(20));
-        let moving = bus.read_u8(id, MOVING).map_err(err("read moving"))?.data != 0;
+        let moving = retry(|| bus.read_u8(id, MOVING))
+            .map_err(err("read moving"))?
+            .data
+            != 0;
         if !moving || t0.elapsed() > timeout {
-            let present = bus
-                .read_u32(id, ct::PRESENT_POSITION)
+            let present = retry(|| bus.read_u32(id, ct::PRESENT_POSITION))
                 .map_err(err("read present position"))?
                 .data as i32;
             return Ok(GripperReport { goal, present });

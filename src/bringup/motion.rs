@@ -120,6 +120,27 @@ pub fn check_path(
     Ok(())
 }
 
+/// Attempts per bus transfer. Every transfer here is idempotent (a read,
+/// or a write of a register value), and a real bus (or a loaded host
+/// serving the mock) loses the odd reply; dynamixel2 flushes the input
+/// before each instruction, so a late reply of a failed attempt is not
+/// taken for the next one's.
+const ATTEMPTS: usize = 3;
+
+/// Run `f` up to [`ATTEMPTS`] times; the last error if all fail.
+pub(crate) fn retry<T>(
+    mut f: impl FnMut() -> Result<T, dynamixel2::TransferError>,
+) -> Result<T, dynamixel2::TransferError> {
+    let mut last = None;
+    for _ in 0..ATTEMPTS {
+        match f() {
+            Ok(v) => return Ok(v),
+            Err(e) => last = Some(e),
+        }
+    }
+    Err(last.expect("ATTEMPTS > 0"))
+}
+
 fn servo_err(id: u8, step: &'static str) -> impl Fn(dynamixel2::TransferError) -> BringupError {
     move |e| BringupError::Servo {
         id,
@@ -149,8 +170,7 @@ pub fn read_joints(bus: &mut RawBus, cfg: &Config) -> Result<JointVec, BringupEr
     let calib = calibration(cfg);
     let mut q = [0.0; N_JOINTS];
     for (i, &id) in cfg.servo.ids.iter().enumerate() {
-        let t = bus
-            .read_u32(id, ct::PRESENT_POSITION)
+        let t = retry(|| bus.read_u32(id, ct::PRESENT_POSITION))
             .map_err(servo_err(id, "read present position"))?
             .data as i32;
         q[i] = calib[i].joint_angle(t);
@@ -170,7 +190,7 @@ pub fn move_to(
     let mut bus = open_bus(port, cfg.servo.baud)?;
     let ids = cfg.servo.ids;
     for &id in &ids {
-        let p = bus.ping(id).map_err(servo_err(id, "ping"))?;
+        let p = retry(|| bus.ping(id)).map_err(servo_err(id, "ping"))?;
         if p.data.model != ct::MODEL_XM430_W350 {
             return Err(BringupError::Servo {
                 id,
@@ -182,8 +202,7 @@ pub fn move_to(
                 ),
             });
         }
-        let hw = bus
-            .read_u8(id, ct::HARDWARE_ERROR_STATUS)
+        let hw = retry(|| bus.read_u8(id, ct::HARDWARE_ERROR_STATUS))
             .map_err(servo_err(id, "hardware error status"))?
             .data;
         if hw != 0 {
@@ -212,22 +231,21 @@ pub fn move_to(
         .clamp(1.0, 32767.0) as u32;
     let result = (|| {
         for (i, &id) in ids.iter().enumerate() {
-            bus.write_u8(id, ct::TORQUE_ENABLE, 0)
+            retry(|| bus.write_u8(id, ct::TORQUE_ENABLE, 0))
                 .map_err(servo_err(id, "torque off"))?;
-            bus.write_u8(id, ct::BUS_WATCHDOG, 0)
+            retry(|| bus.write_u8(id, ct::BUS_WATCHDOG, 0))
                 .map_err(servo_err(id, "bus watchdog off"))?;
-            bus.write_u8(id, ct::OPERATING_MODE, MODE_POSITION)
+            retry(|| bus.write_u8(id, ct::OPERATING_MODE, MODE_POSITION))
                 .map_err(servo_err(id, "operating mode 3 (position)"))?;
-            bus.write_u32(id, PROFILE_ACCELERATION, pa)
+            retry(|| bus.write_u32(id, PROFILE_ACCELERATION, pa))
                 .map_err(servo_err(id, "profile acceleration"))?;
-            bus.write_u32(id, PROFILE_VELOCITY, pv)
+            retry(|| bus.write_u32(id, PROFILE_VELOCITY, pv))
                 .map_err(servo_err(id, "profile velocity"))?;
             // Torque on first: Goal Position then follows Present Position,
             // so nothing jumps before the goal is written.
-            bus.write_u8(id, ct::TORQUE_ENABLE, 1)
-                .map_err(servo_err(id, "torque on"))?;
+            retry(|| bus.write_u8(id, ct::TORQUE_ENABLE, 1)).map_err(servo_err(id, "torque on"))?;
             let goal = calib[i].servo_ticks(target[i]);
-            bus.write_u32(id, ct::GOAL_POSITION, goal as u32)
+            retry(|| bus.write_u32(id, ct::GOAL_POSITION, goal as u32))
                 .map_err(servo_err(id, "goal position"))?;
         }
         // Arrived: within tolerance, the servos' Moving flag clear, and no
@@ -244,8 +262,7 @@ pub fn move_to(
             let errors: JointVec = std::array::from_fn(|i| target[i] - q[i]);
             let mut moving = false;
             for &id in &ids {
-                moving |= bus
-                    .read_u8(id, MOVING)
+                moving |= retry(|| bus.read_u8(id, MOVING))
                     .map_err(servo_err(id, "read moving"))?
                     .data
                     != 0;
@@ -280,14 +297,13 @@ pub fn restore_velocity_mode(bus: &mut RawBus, ids: &[u8]) -> Result<(), Bringup
     let mut first_err = None;
     for &id in ids {
         let r = (|| {
-            bus.write_u8(id, ct::TORQUE_ENABLE, 0)
+            retry(|| bus.write_u8(id, ct::TORQUE_ENABLE, 0))
                 .map_err(servo_err(id, "torque off"))?;
-            bus.write_u8(id, ct::OPERATING_MODE, ct::MODE_VELOCITY)
+            retry(|| bus.write_u8(id, ct::OPERATING_MODE, ct::MODE_VELOCITY))
                 .map_err(servo_err(id, "operating mode 1 (velocity)"))?;
-            bus.write_u32(id, ct::GOAL_VELOCITY, 0)
+            retry(|| bus.write_u32(id, ct::GOAL_VELOCITY, 0))
                 .map_err(servo_err(id, "zero goal velocity"))?;
-            bus.write_u8(id, ct::TORQUE_ENABLE, 1)
-                .map_err(servo_err(id, "torque on"))?;
+            retry(|| bus.write_u8(id, ct::TORQUE_ENABLE, 1)).map_err(servo_err(id, "torque on"))?;
             Ok::<(), BringupError>(())
         })();
         if let (Err(e), None) = (r, &first_err) {

@@ -90,6 +90,10 @@ pub struct LoopSettings {
     /// `stop` switches torque off: torque off while idle is then expected,
     /// and the next `start` re-initialises the servos.
     pub torque_off_on_stop: bool,
+    /// The start-up sequence configured the servos (torque on, watchdog
+    /// armed). False in a dry run, which writes nothing: torque off and a
+    /// disarmed watchdog are then the servos' own state, not a reboot.
+    pub servos_configured: bool,
 }
 
 impl LoopSettings {
@@ -116,6 +120,7 @@ impl LoopSettings {
             health_every: health_every(cfg.servo.health_period_ms, cfg.control_loop.period()),
             watchdog_armed: cfg.servo.bus_watchdog_ms > 0,
             torque_off_on_stop: cfg.safety.torque_off_on_stop,
+            servos_configured: true,
         }
     }
 }
@@ -549,6 +554,11 @@ impl ControlLoop {
                         flags |= fault::SERVO_HARDWARE;
                         tracing::error!("servo {}: hardware error {:#04x}", s.id, s.hardware_error);
                     }
+                    if !s.torque_enabled && !self.torque_released && self.settings.servos_configured
+                    {
+                        flags |= fault::SERVO_RESET;
+                        tracing::error!("servo {}: torque off (rebooted or power glitch?)", s.id);
+                    }
                 }
             }
             Err(e) => tracing::error!("servo health unreadable: {e}"),
@@ -568,7 +578,7 @@ impl ControlLoop {
                 return;
             }
         };
-        let torque_may_be_off = self.torque_released;
+        let torque_may_be_off = self.torque_released || !self.settings.servos_configured;
         let mut flags = 0;
         let mut why = Vec::new();
         for s in health {
@@ -582,7 +592,10 @@ impl ControlLoop {
             if s.bus_watchdog < 0 {
                 flags |= fault::WATCHDOG;
                 why.push(format!("servo {}: bus watchdog tripped", s.id));
-            } else if self.settings.watchdog_armed && s.bus_watchdog == 0 {
+            } else if self.settings.watchdog_armed
+                && self.settings.servos_configured
+                && s.bus_watchdog == 0
+            {
                 flags |= fault::SERVO_RESET;
                 why.push(format!(
                     "servo {}: bus watchdog disarmed (rebooted or power glitch?)",
@@ -614,14 +627,29 @@ impl ControlLoop {
         if is_hardware_alert(e) {
             *faults |= fault::SERVO_HARDWARE;
             self.enter_fault(fault::SERVO_HARDWARE, &e.to_string());
+        } else if let BusError::GoalRefused { .. } = e {
+            // A refused goal means the servo is in a state (tripped
+            // watchdog, torque off, hardware error) where it will not move,
+            // and that state shows in its health block. If the health block
+            // shows none, the read-back was a late reply of an earlier
+            // transaction (a loaded host): line noise, counted like any
+            // other failed cycle.
+            let why = if self.supervisor.mode() != Mode::Fault {
+                self.diagnose()
+            } else {
+                0
+            };
+            if why != 0 {
+                *faults |= why;
+                self.enter_fault(fault::BUS | why, &e.to_string());
+            } else if self.bus_errors >= self.settings.max_bus_errors {
+                self.enter_fault(fault::BUS, &e.to_string());
+            } else {
+                tracing::warn!("bus: {e} (servo health is fine: taken for a stale reply)");
+            }
         } else if self.bus_errors >= self.settings.max_bus_errors
-            || matches!(
-                e,
-                BusError::FailureBudgetExhausted { .. } | BusError::GoalRefused { .. }
-            )
+            || matches!(e, BusError::FailureBudgetExhausted { .. })
         {
-            // A refused goal is not line noise: the servo is in a state
-            // (tripped watchdog, torque off) where it will not move.
             let why = if self.supervisor.mode() != Mode::Fault {
                 self.diagnose()
             } else {

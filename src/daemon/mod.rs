@@ -570,6 +570,7 @@ impl Daemon {
 
         let settings = LoopSettings {
             autostart: opts.sim || opts.autostart,
+            servos_configured: !opts.dry_run,
             ..LoopSettings::from_config(cfg)
         };
         let tracker = FeatureTracker::new(
