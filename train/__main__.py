@@ -18,7 +18,7 @@ def add_fit_args(p, arch_required=True):
     p.add_argument("--lr-schedule", dest="lr_schedule", choices=["decay", "constant", "cosine"])
     p.add_argument("--width", type=int, help="rt: base channel width (default 24)")
     p.add_argument("--weights", help="vgg19-*: local ImageNet VGG-19 state dict (torchvision key names)")
-    p.add_argument("--init", help="rt: start from this checkpoint (.pt)")
+    p.add_argument("--init", help="rt: start from this checkpoint (.pt) or exported model (.onnx, e.g. models/keypoints-rt.onnx)")
     p.add_argument("--no-aug", action="store_true", help="rt: no photometric augmentation, no flips")
     p.add_argument("--limit", type=int, help="use only the first N images of the list")
     p.add_argument("--max-minutes", dest="max_minutes", type=float, help="rt: stop after this wall time (the best epoch is kept)")

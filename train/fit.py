@@ -216,9 +216,25 @@ def fit_rt(args, cfg, ds: data.Dataset, out: str, imgs: np.ndarray | None = None
     if train_idx is None:
         train_idx, val_idx = split_val(len(ds), cfg["val_frac"], args.seed)
     net = models.RTNet(cfg["width"]).to(memory_format=torch.channels_last)
-    if args.init:
+    bn_folded = False
+    if args.init and args.init.endswith(".onnx"):
+        # Fine-tune an exported model: its BatchNorms are folded into the
+        # convolutions, so they stay frozen (see train/onnx_weights.py).
+        from . import onnx_weights
+
+        src = onnx_weights.rt_from_onnx(args.init)
+        if src.stem[0].out_channels != cfg["width"]:
+            raise SystemExit(f"{args.init}: width {src.stem[0].out_channels}, but --width is {cfg['width']}")
+        net.load_state_dict(src.state_dict())
+        bn_folded = True
+        cfg["bn_folded"] = True
+        log(f"initialised from {args.init} (folded BatchNorms frozen)")
+    elif args.init:
         ck = torch.load(args.init, map_location="cpu", weights_only=False)
         net.load_state_dict(ck["model"])
+        bn_folded = bool(ck.get("cfg", {}).get("bn_folded"))
+        if bn_folded:
+            cfg["bn_folded"] = True
         log(f"initialised from {args.init}")
     scale, mean, std = models.PREPROCESS["rt"]
     opt = torch.optim.AdamW(net.parameters(), lr=cfg["lr"], weight_decay=1e-4)
@@ -235,6 +251,10 @@ def fit_rt(args, cfg, ds: data.Dataset, out: str, imgs: np.ndarray | None = None
     while step < total and not stop:
         epoch += 1
         net.train()
+        if bn_folded:
+            from . import onnx_weights
+
+            onnx_weights.freeze_bn(net)
         perm = rng.permutation(train_idx)
         tl, tn = 0.0, 0
         for i in range(0, len(perm), cfg["batch"]):
