@@ -781,3 +781,135 @@ pub fn error_norm(s_star: &[f64; 8], s: &[f64; 8]) -> f64 {
         .sum::<f64>()
         .sqrt()
 }
+
+#[cfg(test)]
+mod tests {
+    //! How the loop reads a refused goal: a fault when the servos' health
+    //! explains it, a failed cycle (counted against `max_bus_errors`) when
+    //! it does not.
+    use std::sync::Mutex;
+
+    use super::*;
+    use crate::clock::StepClock;
+    use crate::control::sink::SharedVecSink;
+    use crate::mailbox::mailbox;
+    use crate::servo::ServoHealth;
+
+    /// A chain whose first `refuse` goal writes are "refused" and whose
+    /// health is scripted.
+    struct FakeBus {
+        refuse: Arc<Mutex<u32>>,
+        watchdog: i8,
+    }
+
+    impl JointBus for FakeBus {
+        fn read_state(&mut self) -> Result<JointState, BusError> {
+            Ok(JointState {
+                q: [0.0, 0.0, -0.4, 1.6],
+                qdot: [0.0; N_JOINTS],
+            })
+        }
+        fn write_velocities(&mut self, _: &crate::servo::JointVec) -> Result<(), BusError> {
+            let mut n = self.refuse.lock().unwrap();
+            if *n > 0 {
+                *n -= 1;
+                return Err(BusError::GoalRefused {
+                    id: 12,
+                    sent: 3,
+                    read_back: 0,
+                });
+            }
+            Ok(())
+        }
+        fn stop(&mut self) -> Result<(), BusError> {
+            Ok(())
+        }
+        fn health(&mut self) -> Result<[ServoHealth; N_JOINTS], BusError> {
+            Ok(std::array::from_fn(|i| ServoHealth {
+                id: 11 + i as u8,
+                hardware_error: 0,
+                bus_watchdog: self.watchdog,
+                torque_enabled: true,
+                voltage: 12.0,
+                temperature: 30.0,
+            }))
+        }
+    }
+    impl LoopBus for FakeBus {}
+
+    fn control_loop(refuse: u32, watchdog: i8) -> ControlLoop {
+        let cfg = Config::embedded_sim().unwrap();
+        let k = cfg.detector_intrinsics().unwrap();
+        let controller = Controller::new(
+            cfg.arm().unwrap(),
+            k,
+            cfg.joint_limits().unwrap(),
+            cfg.controller_config().unwrap(),
+        )
+        .unwrap();
+        let settings = LoopSettings {
+            autostart: true,
+            ..LoopSettings::from_config(&cfg)
+        };
+        let (_writer, reader) = mailbox(None);
+        let tracker = FeatureTracker::new(
+            reader,
+            k,
+            settings.feature_timeout,
+            settings.propagate,
+            settings.max_jump_px,
+        );
+        ControlLoop::new(LoopParts {
+            clock: Arc::new(StepClock::new()),
+            bus: Box::new(FakeBus {
+                refuse: Arc::new(Mutex::new(refuse)),
+                watchdog,
+            }),
+            tracker,
+            vision: None,
+            vision_flags: VisionFlags::default(),
+            controller,
+            goal: Goal {
+                s_star: [100.0, 60.0, 220.0, 60.0, 220.0, 120.0, 100.0, 120.0],
+                z_star: [0.3; 4],
+            },
+            sink: Box::new(SharedVecSink::new()),
+            commands: None,
+            settings,
+        })
+    }
+
+    #[test]
+    fn a_refused_goal_with_healthy_servos_is_a_failed_cycle_not_a_fault() {
+        let mut l = control_loop(2, 5);
+        for _ in 0..10 {
+            l.cycle();
+        }
+        assert_ne!(l.mode(), Mode::Fault, "{:?}", l.last_state());
+        assert_eq!(
+            l.last_state().faults & fault::BUS,
+            0,
+            "cleared after good cycles"
+        );
+    }
+
+    #[test]
+    fn refused_goals_beyond_the_budget_are_a_bus_fault() {
+        let max = LoopSettings::from_config(&Config::embedded_sim().unwrap()).max_bus_errors;
+        let mut l = control_loop(max + 5, 5);
+        for _ in 0..(max + 2) {
+            l.cycle();
+        }
+        assert_eq!(l.mode(), Mode::Fault);
+        assert_ne!(l.last_state().faults & fault::BUS, 0);
+    }
+
+    #[test]
+    fn a_refused_goal_explained_by_a_tripped_watchdog_is_a_fault_at_once() {
+        let mut l = control_loop(1, -1);
+        l.cycle();
+        l.cycle();
+        assert_eq!(l.mode(), Mode::Fault);
+        assert_ne!(l.last_state().faults & fault::WATCHDOG, 0);
+    }
+}
