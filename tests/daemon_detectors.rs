@@ -75,6 +75,19 @@ fn apriltag_detector_servoes_to_the_goal_on_the_four_tag_scene() {
 }
 
 #[test]
+fn shipped_onnx_model_servoes_to_the_goal() {
+    // The product's own detector: models/keypoints-rt.onnx through ONNX
+    // Runtime (library from the onnxruntime wheel that scripts/setup installs).
+    let mut cfg = paper_config(DetectorKind::Onnx);
+    cfg.detector.model =
+        Some(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models/keypoints-rt.onnx"));
+    let (e0, e, loop_e) = run(&cfg);
+    println!("onnx (shipped model): true error {e0:.2} px → {e:.3} px (loop's ‖e‖ {loop_e:.3} px)");
+    assert!(e0 > 50.0, "starts far from the goal: {e0}");
+    assert!(e < 1.5, "final true error {e} px");
+}
+
+#[test]
 fn truth_detectors_true_error_is_the_loops_error() {
     // With the truth detector and a frame every cycle the two measures
     // agree (up to one cycle of motion): the probe measures what it says.
