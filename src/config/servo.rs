@@ -68,7 +68,8 @@ pub struct ServoConfig {
     /// lost power answers the per-cycle traffic normally but has torque off
     /// and its watchdog disarmed, which only this read shows (fault mode;
     /// `ctl start` re-initialises). 0 turns it off. Default 200 (every 40th
-    /// cycle at 200 Hz: one longer bus transaction, ≈ 4 ms at 1 Mbps).
+    /// cycle at 200 Hz, read in two small pieces on consecutive cycles,
+    /// each < 1 ms on the wire at 1 Mbps, so no cycle overruns for it).
     pub health_period_ms: u32,
 }
 

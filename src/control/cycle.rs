@@ -28,7 +28,7 @@ use crate::clock::Clock;
 use crate::config::Config;
 use crate::ctl::{CommandQueue, PendingCommand, Reply, Request, StatusReport};
 use crate::ibvs::{Controller, Goal, IbvsError};
-use crate::servo::{BusError, JointBus, JointState, N_JOINTS};
+use crate::servo::{BusError, HEALTH_PARTS, JointBus, JointState, N_JOINTS, ServoHealth};
 use crate::telemetry::{Mode, State, StateSink, fault};
 
 /// The servo chain as the loop needs it: [`JointBus`] plus recovery.
@@ -39,11 +39,22 @@ pub trait LoopBus: JointBus {
     fn recover(&mut self) -> Result<(), BusError> {
         Ok(())
     }
+
+    /// Right before the first cycle: (re-)arm the servos' bus watchdog,
+    /// whose period may have run out while the daemon was still being
+    /// built. Default: nothing to do.
+    fn arm_watchdog(&mut self) -> Result<(), BusError> {
+        Ok(())
+    }
 }
 
 impl LoopBus for crate::servo::DynamixelBus {
     fn recover(&mut self) -> Result<(), BusError> {
         self.start_up()
+    }
+
+    fn arm_watchdog(&mut self) -> Result<(), BusError> {
+        crate::servo::DynamixelBus::arm_watchdog(self)
     }
 }
 
@@ -209,6 +220,12 @@ pub struct ControlLoop {
     stop_requested: bool,
     /// Torque went off by `stop` (torque_off_on_stop): `start` re-inits.
     torque_released: bool,
+    /// The first cycle has (re-)armed the bus watchdog.
+    watchdog_fed: bool,
+    /// The periodic health read, assembled over HEALTH_PARTS cycles.
+    health: [ServoHealth; N_JOINTS],
+    /// No piece of this period's health read failed.
+    health_complete: bool,
     features: Features,
     last_state: State,
 }
@@ -254,6 +271,9 @@ impl ControlLoop {
             bus_errors: 0,
             stop_requested: false,
             torque_released: false,
+            watchdog_fed: false,
+            health: [ServoHealth::default(); N_JOINTS],
+            health_complete: false,
             features: Features::default(),
             last_state: State::default(),
         }
@@ -340,6 +360,11 @@ impl ControlLoop {
         let dt = self.last_start.map_or(period, |t| now.saturating_sub(t));
         self.last_start = Some(now);
         let mut faults = 0u32;
+        if !std::mem::replace(&mut self.watchdog_fed, true)
+            && let Err(e) = self.bus.arm_watchdog()
+        {
+            self.on_bus_error(&e, &mut faults);
+        }
 
         if let Some(v) = &mut self.vision
             && self
@@ -361,14 +386,14 @@ impl ControlLoop {
                 false
             }
         };
-        if read_ok
-            && self.settings.health_every > 0
-            && self.supervisor.mode() != Mode::Fault
-            && self
-                .sequence
-                .is_multiple_of(u64::from(self.settings.health_every))
-        {
-            self.check_health(&mut faults);
+        if read_ok && self.settings.health_every > 0 && self.supervisor.mode() != Mode::Fault {
+            // One piece of the health read per cycle on the first
+            // HEALTH_PARTS cycles of each health period; judged after the last.
+            let every = u64::from(self.settings.health_every).max(HEALTH_PARTS as u64);
+            let phase = (self.sequence % every) as usize;
+            if phase < HEALTH_PARTS {
+                self.read_health_part(phase, &mut faults);
+            }
         }
         let read_time = t_read.elapsed();
         let q = self.joints.q;
@@ -570,14 +595,27 @@ impl ControlLoop {
     /// disarmed watchdog, or torque off that the daemon did not ask for
     /// (a reboot or power glitch resets a servo's RAM) is a fault. A
     /// failed read counts as a failed bus cycle.
-    fn check_health(&mut self, faults: &mut u32) {
-        let health = match self.bus.health() {
-            Ok(h) => h,
+    fn read_health_part(&mut self, part: usize, faults: &mut u32) {
+        if part == 0 {
+            self.health_complete = true;
+        }
+        let mut h = self.health;
+        let r = self.bus.health_part(part, &mut h);
+        self.health = h;
+        match r {
             Err(e) => {
+                // This period's picture is incomplete: judge nothing.
+                self.health_complete = false;
                 self.on_bus_error(&e, faults);
-                return;
             }
-        };
+            Ok(()) if part + 1 == HEALTH_PARTS && self.health_complete => {
+                self.check_health(h, faults);
+            }
+            Ok(()) => {}
+        }
+    }
+
+    fn check_health(&mut self, health: [ServoHealth; N_JOINTS], faults: &mut u32) {
         let torque_may_be_off = self.torque_released || !self.settings.servos_configured;
         let mut flags = 0;
         let mut why = Vec::new();
@@ -793,7 +831,6 @@ mod tests {
     use crate::clock::StepClock;
     use crate::control::sink::SharedVecSink;
     use crate::mailbox::mailbox;
-    use crate::servo::ServoHealth;
 
     /// A chain whose first `refuse` goal writes are "refused" and whose
     /// health is scripted.

@@ -335,6 +335,25 @@ impl DynamixelBus {
         Ok(())
     }
 
+    /// Arm the joints' Bus Watchdog again (0 first, which also clears a
+    /// trip, then the configured period). The control loop calls this right
+    /// before its first cycle: start-up happens early in the daemon's
+    /// build, and loading the model, opening the camera and rendering the
+    /// first frame can take longer than the watchdog period, which would
+    /// otherwise trip before the loop ever wrote a goal (nothing moves
+    /// either way: start-up left every goal at 0).
+    pub fn arm_watchdog(&mut self) -> Result<(), BusError> {
+        let wd = (self.cfg.bus_watchdog_ms / ct::BUS_WATCHDOG_UNIT_MS) as u8;
+        for i in 0..N_JOINTS {
+            let id = self.cfg.joint_ids[i];
+            self.write_u8(id, ct::BUS_WATCHDOG, 0, step::BUS_WATCHDOG)?;
+            if wd != 0 {
+                self.write_u8(id, ct::BUS_WATCHDOG, wd, step::BUS_WATCHDOG)?;
+            }
+        }
+        Ok(())
+    }
+
     /// Common part: ping, model, hardware error, torque off, return delay.
     fn start_common(&mut self, id: u8) -> Result<(), BusError> {
         let fail = |step: &'static str, reason: String| BusError::Startup { id, step, reason };
@@ -784,6 +803,39 @@ impl JointBus for DynamixelBus {
             };
         });
         self.account(r.map(|()| out))
+    }
+
+    /// Part 0: Torque Enable (64) … Hardware Error Status (70), 7 bytes;
+    /// part 1: Bus Watchdog (98), 1 byte. About 0.9 and 0.7 ms on the wire
+    /// for four servos, against 4 ms for the whole block.
+    fn health_part(
+        &mut self,
+        part: usize,
+        out: &mut [ServoHealth; N_JOINTS],
+    ) -> Result<(), BusError> {
+        let ids = self.cfg.joint_ids;
+        for (h, &id) in out.iter_mut().zip(ids.iter()) {
+            h.id = id;
+        }
+        let r = match part {
+            0 => {
+                let len = ct::HARDWARE_ERROR_STATUS - ct::TORQUE_ENABLE + 1;
+                let deadline = self.deadline_for(ids.len(), len);
+                self.sync_read_deadline(&ids, ct::TORQUE_ENABLE, len, deadline, true, |i, p| {
+                    out[i].torque_enabled = p[0] != 0;
+                    out[i].hardware_error =
+                        p[usize::from(ct::HARDWARE_ERROR_STATUS - ct::TORQUE_ENABLE)];
+                })
+            }
+            1 => {
+                let deadline = self.deadline_for(ids.len(), 1);
+                self.sync_read_deadline(&ids, ct::BUS_WATCHDOG, 1, deadline, true, |i, p| {
+                    out[i].bus_watchdog = p[0] as i8;
+                })
+            }
+            _ => Ok(()),
+        };
+        self.account(r)
     }
 }
 

@@ -163,4 +163,25 @@ pub trait JointBus: Send {
 
     /// Health of every joint servo.
     fn health(&mut self) -> Result<[ServoHealth; N_JOINTS], BusError>;
+
+    /// One piece (`part` in `0..HEALTH_PARTS`) of the control loop's
+    /// periodic health read, filling its fields of `out`. The whole health
+    /// block is ~4 ms on the wire at 1 Mbps, which would make that cycle
+    /// overrun a 5 ms period; the loop reads the fields it acts on (torque,
+    /// hardware error, bus watchdog) in small pieces on consecutive cycles
+    /// instead. Voltage and temperature are not part of it. Default: the
+    /// whole [`JointBus::health`] at part 0.
+    fn health_part(
+        &mut self,
+        part: usize,
+        out: &mut [ServoHealth; N_JOINTS],
+    ) -> Result<(), BusError> {
+        if part == 0 {
+            *out = self.health()?;
+        }
+        Ok(())
+    }
 }
+
+/// Pieces of the periodic health read ([`JointBus::health_part`]).
+pub const HEALTH_PARTS: usize = 2;
