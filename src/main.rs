@@ -415,14 +415,22 @@ struct BenchLoopArgs {
     /// inference; rendering alone is ~30 ms of CPU per frame).
     #[arg(long, default_value_t = 0.0)]
     vision_load_ms: f64,
+    /// SCHED_FIFO priority for the control thread and the bare timer
+    /// alike (overrides loop.rt_priority; needs root or CAP_SYS_NICE), to
+    /// measure the deployment setting (config/omx.toml uses 80).
+    #[arg(long, value_parser = clap::value_parser!(u8).range(1..=99))]
+    rt_priority: Option<u8>,
 }
 
 impl BenchLoopArgs {
     fn run(self) -> Outcome {
-        let config = match &self.config {
+        let mut config = match &self.config {
             Some(path) => Config::load(path)?,
             None => Config::embedded_sim()?,
         };
+        if let Some(p) = self.rt_priority {
+            config.control_loop.rt_priority = p;
+        }
         let duration_ok = self.duration.is_finite() && self.duration > 0.0;
         let load_ok = self.vision_load_ms.is_finite() && self.vision_load_ms >= 0.0;
         if !(duration_ok && load_ok) {

@@ -6,8 +6,12 @@
 //! `vision_load` of extra CPU per frame, standing in for inference) and, in the same
 //! process at the same time, a bare `clock_nanosleep(TIMER_ABSTIME)` loop at
 //! the same period on another thread doing nothing else. Both use the same
-//! skip-don't-burst rule, so their lateness distributions compare directly:
-//! the bare timer is the floor the OS gives any thread.
+//! skip-don't-burst rule and the same scheduling (`loop.rt_priority`,
+//! `loop.cpu_affinity`, or `--rt-priority`), so their lateness
+//! distributions compare directly: the bare timer is the floor the OS gives
+//! any thread. With a real-time priority the mock servos get it too: on the
+//! robot they are hardware, and at normal priority on two cores they wait
+//! behind the vision thread, answer late, and the loop overruns for them.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -86,9 +90,17 @@ pub fn run(
     let daemon = Daemon::build(cfg, &opts, None)?;
     let stop = Arc::new(AtomicBool::new(false));
     let s2 = stop.clone();
+    // The bare timer gets the control thread's scheduling (priority,
+    // affinity), so the two compare like for like.
+    let loop_cfg = cfg.control_loop.clone();
     let timer = std::thread::Builder::new()
         .name("bare-timer".into())
-        .spawn(move || timer_loop(period, duration, &s2))
+        .spawn(move || {
+            for w in crate::control::rt::apply_to_current_thread(&loop_cfg) {
+                tracing::warn!("bare timer: {w}");
+            }
+            timer_loop(period, duration, &s2)
+        })
         .map_err(|source| DaemonError::Io {
             what: "spawning the timer thread".into(),
             source,

@@ -385,6 +385,10 @@ impl Daemon {
                 } else {
                     SIM_REALTIME_GOAL_LOG
                 },
+                // A real-time control thread gets simulated servos that are
+                // not starved either (on the robot they are hardware).
+                rt_priority: (!opts.lockstep && cfg.control_loop.rt_priority > 0)
+                    .then_some(cfg.control_loop.rt_priority),
                 ..ChainConfig::default()
             };
             let time: Arc<dyn ibvs_sim::TimeSource> = clock.clone();

@@ -55,6 +55,12 @@ pub struct ChainConfig {
     /// Most goal records kept (oldest dropped first) so long runs stay
     /// bounded: 200 Hz × 4 joints fills the default in about 20 minutes.
     pub goal_log_capacity: usize,
+    /// SCHED_FIFO priority of the serving thread (None: normal
+    /// scheduling). The simulated servos stand for hardware of their own:
+    /// in a real-time run whose control thread is real-time, they must not
+    /// wait behind the daemon's vision thread for a core. Falls back to
+    /// normal scheduling with a warning where not permitted.
+    pub rt_priority: Option<u8>,
 }
 
 impl Default for ChainConfig {
@@ -71,6 +77,7 @@ impl Default for ChainConfig {
             joint_limits: OMX_JOINT_LIMITS.to_vec(),
             link: None,
             goal_log_capacity: 1_000_000,
+            rt_priority: None,
         }
     }
 }
@@ -599,6 +606,21 @@ pub struct MockChain {
     _slave: TTYPort,
 }
 
+/// SCHED_FIFO `priority` for the calling thread, or a warning.
+fn set_fifo_priority(priority: u8) {
+    let param = libc::sched_param {
+        sched_priority: i32::from(priority),
+    };
+    // SAFETY: pthread_self() is the calling thread; param is valid.
+    let rc = unsafe { libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &param) };
+    if rc != 0 {
+        tracing::warn!(
+            "mock servos: SCHED_FIFO priority {priority} not applied ({}); normal scheduling",
+            std::io::Error::from_raw_os_error(rc)
+        );
+    }
+}
+
 impl MockChain {
     /// Open a pty pair and start serving on its master side.
     pub fn spawn(cfg: ChainConfig, time: Arc<dyn TimeSource>) -> Result<MockChain, SimError> {
@@ -630,9 +652,15 @@ impl MockChain {
             let stop = stop.clone();
             let pacing = cfg.pace_wire.then_some(cfg.baud);
             let realtime = cfg.realtime_delays;
+            let priority = cfg.rt_priority;
             std::thread::Builder::new()
                 .name("mock-servos".into())
-                .spawn(move || serve(&mut master, &shared, &stop, pacing, realtime))
+                .spawn(move || {
+                    if let Some(p) = priority {
+                        set_fifo_priority(p);
+                    }
+                    serve(&mut master, &shared, &stop, pacing, realtime)
+                })
                 .map_err(SimError::Io)?
         };
         Ok(MockChain {
