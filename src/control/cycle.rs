@@ -609,6 +609,9 @@ impl ControlLoop {
                 self.on_bus_error(&e, faults);
             }
             Ok(()) if part + 1 == HEALTH_PARTS && self.health_complete => {
+                // Judged once; a period whose part 0 is skipped (failed
+                // state read, fault mode) judges nothing.
+                self.health_complete = false;
                 self.check_health(h, faults);
             }
             Ok(()) => {}

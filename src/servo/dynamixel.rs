@@ -36,10 +36,14 @@ use super::status::{StatusError, StatusReader};
 use super::units::{self, JointCalibration};
 use super::{BusError, JointBus, JointState, JointVec, N_JOINTS, ServoHealth};
 
-/// Start-up step names, as they appear in [`BusError::Startup`].
-/// Pings tried per servo at start-up before it is declared missing.
-const PING_ATTEMPTS: u32 = 3;
+/// Attempts per start-up transfer; a servo that misses every ping is
+/// declared missing.
+const STARTUP_ATTEMPTS: u32 = 3;
+/// Quiet time that proves no late reply is still coming during start-up
+/// (not time-critical, so far longer than [`RESYNC_QUIET`]).
+const STARTUP_QUIET: Duration = Duration::from_millis(20);
 
+/// Start-up step names, as they appear in [`BusError::Startup`].
 pub mod step {
     /// Ping the servo.
     pub const PING: &str = "ping";
@@ -322,6 +326,10 @@ impl DynamixelBus {
     /// Re-run the start-up sequence (e.g. after a servo was rebooted to
     /// clear a hardware error, or a watchdog trip).
     pub fn start_up(&mut self) -> Result<(), BusError> {
+        // Replies still in flight from a failed cycle are not answers to us.
+        if std::mem::take(&mut self.resync) {
+            self.settle();
+        }
         for i in 0..N_JOINTS {
             let id = self.cfg.joint_ids[i];
             let limit = self.start_joint(id)?;
@@ -359,20 +367,7 @@ impl DynamixelBus {
         let fail = |step: &'static str, reason: String| BusError::Startup { id, step, reason };
         // A servo that was just powered (or a mock thread that was just
         // descheduled) can miss one ping; a missing servo misses them all.
-        let mut attempt = 0;
-        let ping = loop {
-            attempt += 1;
-            match self.bus.ping(id) {
-                Ok(p) => break p,
-                Err(e) if attempt >= PING_ATTEMPTS => {
-                    return Err(fail(
-                        step::PING,
-                        format!("{} ({attempt} attempts)", describe_transfer(&e)),
-                    ));
-                }
-                Err(_) => continue,
-            }
-        };
+        let ping = self.startup_transfer(id, step::PING, |bus| bus.ping(id))?;
         if ping.data.model != ct::MODEL_XM430_W350 {
             return Err(fail(
                 step::MODEL,
@@ -383,10 +378,9 @@ impl DynamixelBus {
                 ),
             ));
         }
-        let hw = self
-            .bus
-            .read_u8(id, ct::HARDWARE_ERROR_STATUS)
-            .map_err(|e| fail(step::HARDWARE_ERROR, describe_transfer(&e)))?;
+        let hw = self.startup_transfer(id, step::HARDWARE_ERROR, |bus| {
+            bus.read_u8(id, ct::HARDWARE_ERROR_STATUS)
+        })?;
         if hw.data != 0 {
             return Err(fail(
                 step::HARDWARE_ERROR,
@@ -412,12 +406,8 @@ impl DynamixelBus {
         )?;
         self.write_u8(id, ct::DRIVE_MODE, self.cfg.drive_mode, step::DRIVE_MODE)?;
         let limit = self
-            .bus
-            .read_u32(id, ct::VELOCITY_LIMIT)
-            .map_err(|e| BusError::Startup {
-                id,
-                step: step::VELOCITY_LIMIT,
-                reason: describe_transfer(&e),
+            .startup_transfer(id, step::VELOCITY_LIMIT, |bus| {
+                bus.read_u32(id, ct::VELOCITY_LIMIT)
             })?
             .data;
         if limit == 0 || limit > i32::MAX as u32 {
@@ -451,26 +441,55 @@ impl DynamixelBus {
         Ok(())
     }
 
+    /// One start-up transfer, tried [`STARTUP_ATTEMPTS`] times. Every
+    /// start-up transfer is idempotent (a ping, a read, a register write).
+    /// After a failure the line is drained until it has been quiet for
+    /// [`STARTUP_QUIET`]: a reply that missed its deadline (a loaded host,
+    /// a servo just powered) would otherwise be taken as the answer to the
+    /// next request — a ping's 3 bytes read as a 1-byte register, and every
+    /// transfer after it one behind. A success after a failure drains too:
+    /// it may have been the earlier attempt's late reply.
+    fn startup_transfer<T>(
+        &mut self,
+        id: u8,
+        step: &'static str,
+        mut f: impl FnMut(&mut RawBus) -> Result<T, dynamixel2::TransferError>,
+    ) -> Result<T, BusError> {
+        let mut attempt = 0;
+        loop {
+            attempt += 1;
+            match f(&mut self.bus) {
+                Ok(v) => {
+                    if attempt > 1 {
+                        self.settle();
+                    }
+                    return Ok(v);
+                }
+                Err(e) if attempt >= STARTUP_ATTEMPTS => {
+                    self.settle();
+                    return Err(BusError::Startup {
+                        id,
+                        step,
+                        reason: format!("{} ({attempt} attempts)", describe_transfer(&e)),
+                    });
+                }
+                Err(_) => self.settle(),
+            }
+        }
+    }
+
+    /// Drain late replies (see [`DynamixelBus::startup_transfer`]).
+    fn settle(&mut self) {
+        self.reader
+            .drain_until_quiet(STARTUP_QUIET, STARTUP_QUIET * STARTUP_ATTEMPTS * 4);
+    }
+
     fn write_u8(&mut self, id: u8, addr: u16, v: u8, step: &'static str) -> Result<(), BusError> {
-        self.bus
-            .write_u8(id, addr, v)
-            .map(drop)
-            .map_err(|e| BusError::Startup {
-                id,
-                step,
-                reason: describe_transfer(&e),
-            })
+        self.startup_transfer(id, step, |bus| bus.write_u8(id, addr, v).map(drop))
     }
 
     fn write_u32(&mut self, id: u8, addr: u16, v: u32, step: &'static str) -> Result<(), BusError> {
-        self.bus
-            .write_u32(id, addr, v)
-            .map(drop)
-            .map_err(|e| BusError::Startup {
-                id,
-                step,
-                reason: describe_transfer(&e),
-            })
+        self.startup_transfer(id, step, |bus| bus.write_u32(id, addr, v).map(drop))
     }
 
     /// Open (`true`) or close the gripper: one Goal Position write to the
