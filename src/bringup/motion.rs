@@ -122,9 +122,11 @@ pub fn check_path(
 
 /// Attempts per bus transfer. Every transfer here is idempotent (a read,
 /// or a write of a register value), and a real bus (or a loaded host
-/// serving the mock) loses the odd reply; dynamixel2 flushes the input
-/// before each instruction, so a late reply of a failed attempt is not
-/// taken for the next one's.
+/// serving the mock) loses the odd reply. dynamixel2 flushes the input
+/// before each instruction, which catches a late reply that arrived in the
+/// meantime, not one that arrives after the next request went out (the
+/// daemon's start-up drains the line for that, `DynamixelBus::startup_transfer`;
+/// these tools talk to the bare dynamixel2 bus, with no reader to drain it).
 const ATTEMPTS: usize = 3;
 
 /// Run `f` up to [`ATTEMPTS`] times; the last error if all fail.

@@ -665,39 +665,29 @@ impl ControlLoop {
             self.bus_errors += 1;
         }
         *faults |= fault::BUS;
+        let give_up = self.bus_errors >= self.settings.max_bus_errors
+            || matches!(e, BusError::FailureBudgetExhausted { .. });
         if is_hardware_alert(e) {
             *faults |= fault::SERVO_HARDWARE;
             self.enter_fault(fault::SERVO_HARDWARE, &e.to_string());
-        } else if let BusError::GoalRefused { .. } = e {
+        } else if give_up || matches!(e, BusError::GoalRefused { .. }) {
             // A refused goal means the servo is in a state (tripped
             // watchdog, torque off, hardware error) where it will not move,
             // and that state shows in its health block. If the health block
             // shows none, the read-back was a late reply of an earlier
             // transaction (a loaded host): line noise, counted like any
-            // other failed cycle.
+            // other failed cycle until the budget runs out.
             let why = if self.supervisor.mode() != Mode::Fault {
                 self.diagnose()
             } else {
                 0
             };
-            if why != 0 {
+            if give_up || why != 0 {
                 *faults |= why;
                 self.enter_fault(fault::BUS | why, &e.to_string());
-            } else if self.bus_errors >= self.settings.max_bus_errors {
-                self.enter_fault(fault::BUS, &e.to_string());
             } else {
                 tracing::warn!("bus: {e} (servo health is fine: taken for a stale reply)");
             }
-        } else if self.bus_errors >= self.settings.max_bus_errors
-            || matches!(e, BusError::FailureBudgetExhausted { .. })
-        {
-            let why = if self.supervisor.mode() != Mode::Fault {
-                self.diagnose()
-            } else {
-                0
-            };
-            *faults |= why;
-            self.enter_fault(fault::BUS | why, &e.to_string());
         } else if self.bus_errors == 1 {
             tracing::warn!("bus: {e}");
         }

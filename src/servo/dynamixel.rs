@@ -351,13 +351,19 @@ impl DynamixelBus {
     /// otherwise trip before the loop ever wrote a goal (nothing moves
     /// either way: start-up left every goal at 0).
     pub fn arm_watchdog(&mut self) -> Result<(), BusError> {
+        for id in self.cfg.joint_ids {
+            self.arm_watchdog_of(id)?;
+        }
+        Ok(())
+    }
+
+    /// Bus Watchdog of one joint: 0 first (it clears a tripped watchdog,
+    /// −1, which refuses other values), then the configured period.
+    fn arm_watchdog_of(&mut self, id: u8) -> Result<(), BusError> {
+        self.write_u8(id, ct::BUS_WATCHDOG, 0, step::BUS_WATCHDOG)?;
         let wd = (self.cfg.bus_watchdog_ms / ct::BUS_WATCHDOG_UNIT_MS) as u8;
-        for i in 0..N_JOINTS {
-            let id = self.cfg.joint_ids[i];
-            self.write_u8(id, ct::BUS_WATCHDOG, 0, step::BUS_WATCHDOG)?;
-            if wd != 0 {
-                self.write_u8(id, ct::BUS_WATCHDOG, wd, step::BUS_WATCHDOG)?;
-            }
+        if wd != 0 {
+            self.write_u8(id, ct::BUS_WATCHDOG, wd, step::BUS_WATCHDOG)?;
         }
         Ok(())
     }
@@ -417,12 +423,7 @@ impl DynamixelBus {
                 reason: format!("Velocity Limit {limit}: the joint could not move"),
             });
         }
-        // 0 first: it clears a tripped watchdog (−1), which refuses other values.
-        self.write_u8(id, ct::BUS_WATCHDOG, 0, step::BUS_WATCHDOG)?;
-        let wd = (self.cfg.bus_watchdog_ms / ct::BUS_WATCHDOG_UNIT_MS) as u8;
-        if wd != 0 {
-            self.write_u8(id, ct::BUS_WATCHDOG, wd, step::BUS_WATCHDOG)?;
-        }
+        self.arm_watchdog_of(id)?;
         self.write_u32(id, ct::GOAL_VELOCITY, 0, step::ZERO_GOAL)?;
         self.write_u8(id, ct::TORQUE_ENABLE, 1, step::TORQUE_ON)?;
         Ok(limit)
