@@ -40,6 +40,7 @@ def main(argv=None) -> int:
     p.add_argument("--out", required=True, help="model.onnx")
     p.add_argument("--reference", help="PREFIX: also write PREFIX.png (input) and PREFIX.json (torch outputs) for tests/onnx_trained.rs")
     p.add_argument("--reference-image", dest="reference_image", help="PNG to use as the reference input (default: a synthetic quad)")
+    p.add_argument("--tta", choices=["flip4", "none"], default="flip4", help="rt: flip ensemble in the graph (flip4, default) or the bare network (none)")
 
     p = sub.add_parser("eval", help="per-corner MAE of an ONNX model on a dataset list")
     p.add_argument("--model", required=True)
@@ -80,7 +81,7 @@ def main(argv=None) -> int:
     elif a.cmd == "export":
         from . import export
 
-        res = export.export(a.run, a.out, a.reference, reference_image_path=a.reference_image)
+        res = export.export(a.run, a.out, a.reference, reference_image_path=a.reference_image, tta=a.tta)
     elif a.cmd == "eval":
         from . import evaluate, metrics
 

@@ -28,10 +28,24 @@ def reference_image(seed: int = 0) -> np.ndarray:
     return np.clip(img, 0, 255).astype(np.uint8)
 
 
-def export(run_or_ckpt: str, out: str, reference: str | None = None, threads: int = 2, reference_image_path: str | None = None) -> dict:
+TTA = ("flip4", "none")
+
+
+def export(
+    run_or_ckpt: str,
+    out: str,
+    reference: str | None = None,
+    threads: int = 2,
+    reference_image_path: str | None = None,
+    tta: str = "flip4",
+) -> dict:
     """Export `best.pt` of a run (or a .pt) to `out`; with `reference`, also
     write `reference`.png (the 8-bit RGB input) and `reference`.json (torch's
-    corners/scores on it) for tests/onnx_trained.rs."""
+    corners/scores on it) for tests/onnx_trained.rs. `tta="flip4"` (rt
+    only) puts the four-view flip ensemble (`models.FlipEnsemble`) in the
+    graph; the I/O contract is unchanged."""
+    if tta not in TTA:
+        raise ValueError(f"unknown tta {tta!r} ({', '.join(TTA)})")
     ckpt = run_or_ckpt
     if os.path.isdir(ckpt):
         ckpt = os.path.join(ckpt, "best.pt")
@@ -39,6 +53,8 @@ def export(run_or_ckpt: str, out: str, reference: str | None = None, threads: in
     scale, mean, std = models.PREPROCESS[arch]
     if arch == "rt":
         model = models.RTExport(model).eval()
+        if tta == "flip4":
+            model = models.FlipEnsemble(model).eval()
         outputs = ["corners", "scores"]
     else:
         outputs = ["corners"]
@@ -59,6 +75,8 @@ def export(run_or_ckpt: str, out: str, reference: str | None = None, threads: in
         "train.arch": arch,
         "train.input_size": f"{H}x{W}",
     }
+    if arch == "rt":
+        meta["train.tta"] = tta
     del m.metadata_props[:]
     for k, v in meta.items():
         e = m.metadata_props.add()

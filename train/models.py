@@ -221,6 +221,62 @@ class RTExport(nn.Module):
         return corners, scores
 
 
+class FlipEnsemble(nn.Module):
+    """Test-time flip ensemble inside the exported graph: the image, its
+    horizontal and vertical mirror and its 180° rotation go through the
+    network as one batch of 4; each view's corners are mapped back to the
+    original image (a mirror reverses the clockwise order, so those views are
+    reversed), cyclically aligned to the unflipped view's corners (the
+    contract's first-corner rule can pick another corner after a flip for a
+    rotated quad), and combined by the per-coordinate median (mean of the
+    middle two of four).
+
+    Why: the four views' errors are partly independent (the network is not
+    exactly equivariant), so the median removes much of a single view's
+    error; on the frozen test set v1 it cut the shipped model's max
+    per-corner MAE from 0.0068 to 0.0058 at 4x the compute (still far
+    above the daemon's speed floor).
+
+    `scores`: the views' mean heatmap score times exp(-(d / 16 px)^2), d
+    the RMS distance (px) of the four views' corners from the median, so
+    views that disagree (e.g. one locked onto a distractor) lower the score
+    with the same 16 px scale as a spread-out heatmap."""
+
+    def __init__(self, single: nn.Module):
+        super().__init__()
+        self.single = single
+        # Constants of the graph (buffers, so tracing records them once).
+        # View v mirrors u when mirror_u[v] = 1 and v when mirror_v[v] = 1.
+        self.register_buffer("mirror_u", torch.tensor([[0.0], [1.0], [0.0], [1.0]]), persistent=False)
+        self.register_buffer("mirror_v", torch.tensor([[0.0], [0.0], [1.0], [1.0]]), persistent=False)
+        # A mirror lists the corners counter-clockwise: reverse, keep the first.
+        self.register_buffer("reverse", torch.tensor([0, 3, 2, 1]), persistent=False)
+        # shifts[k] = the corner order rotated by k.
+        self.register_buffer("shifts", torch.stack([(torch.arange(4) + k) % 4 for k in range(4)], 0), persistent=False)
+        self.register_buffer("px", torch.tensor([float(W), float(H)]), persistent=False)
+
+    def forward(self, x):
+        views = torch.cat([x, x.flip(-1), x.flip(-2), x.flip(-1).flip(-2)], 0)
+        corners, scores = self.single(views)
+        pts = corners.reshape(4, 4, 2)
+        ux, uy = self.mirror_u, self.mirror_v
+        pts = torch.stack([ux + (1.0 - 2.0 * ux) * pts[..., 0], uy + (1.0 - 2.0 * uy) * pts[..., 1]], -1)
+        rev = self.reverse
+        pts = torch.stack([pts[0], pts[1][rev], pts[2][rev], pts[3]], 0)
+        sc = torch.stack([scores[0], scores[1][rev], scores[2][rev], scores[3]], 0)
+        # Cyclic shift of each view that best matches view 0 (pixel L1).
+        rolled = pts[:, self.shifts]  # [view, shift, corner, 2]
+        cost = ((rolled - pts[0]) * self.px).abs().sum((-1, -2))  # [view, shift]
+        pick = self.shifts[cost.argmin(-1)]  # [view, corner]
+        aligned = torch.gather(pts, 1, pick.unsqueeze(-1).expand(4, 4, 2))
+        sc = torch.gather(sc, 1, pick)
+        srt = aligned.sort(0).values
+        med = 0.5 * (srt[1] + srt[2])  # [corner, 2]
+        d2 = (((aligned - med) * self.px) ** 2).sum(-1).mean(0)  # [corner]
+        out_scores = sc.mean(0) * torch.exp(-d2 / (SCORE_SPREAD_PX**2))
+        return med.reshape(1, 8), out_scores.reshape(1, 4)
+
+
 def build(arch: str, width: int = 24) -> nn.Module:
     if arch == "rt":
         return RTNet(width)

@@ -65,6 +65,62 @@ def fit_args(**kw):
     return types.SimpleNamespace(**a)
 
 
+class _ViewTable(torch.nn.Module):
+    """Stands in for RTExport in FlipEnsemble tests: returns a fixed
+    (corners [4,8], scores [4,4]) for the batch of four views, whatever the
+    pixels, so the test controls what each view "saw"."""
+
+    def __init__(self, corners, scores):
+        super().__init__()
+        self.corners = torch.as_tensor(np.asarray(corners, np.float32))
+        self.scores = torch.as_tensor(np.asarray(scores, np.float32))
+
+    def forward(self, x):
+        assert x.shape[0] == 4
+        return self.corners, self.scores
+
+
+def _views_of(truth):
+    """What a perfect network outputs for the four views of FlipEnsemble
+    (identity, h-mirror, v-mirror, 180°): the contract's labels of each
+    flipped image (data.flip_labels, the augmentation's relabelling)."""
+    t = np.asarray(truth, np.float32).reshape(1, 8)
+    return np.concatenate([t, data.flip_labels(t, True, False), data.flip_labels(t, False, True), data.flip_labels(t, True, True)])
+
+
+class FlipEnsembleLogic(unittest.TestCase):
+    # An axis-aligned quad, and one rotated ~40° where the first-corner rule
+    # picks another corner after a flip (the cyclic alignment must undo it).
+    QUADS = [
+        [0.30, 0.30, 0.70, 0.32, 0.68, 0.75, 0.31, 0.72],
+        data.order_corners(np.array([[0.50, 0.20], [0.66, 0.52], [0.45, 0.80], [0.30, 0.47]], np.float32)).reshape(8),
+    ]
+
+    def test_perfect_views_give_the_truth(self):
+        for q in self.QUADS:
+            views = _views_of(q)
+            ens = models.FlipEnsemble(_ViewTable(views, np.full((4, 4), 0.9)))
+            c, s = ens(torch.zeros(1, 3, 180, 320))
+            np.testing.assert_allclose(c.numpy().reshape(8), np.asarray(q, np.float32), atol=1e-6)
+            np.testing.assert_allclose(s.numpy(), np.full((1, 4), 0.9), atol=1e-6)
+
+    def test_median_rejects_one_wrong_view_and_the_score_drops(self):
+        q = self.QUADS[0]
+        views = _views_of(q)
+        noisy = views.copy()
+        noisy += np.array([[0.001, -0.001] * 4, [-0.001, 0.0] * 4, [0.0, 0.001] * 4, [0.0, 0.0] * 4], np.float32)
+        c, _ = models.FlipEnsemble(_ViewTable(noisy, np.ones((4, 4))))(torch.zeros(1, 3, 180, 320))
+        # Median of four per coordinate = mean of the middle two.
+        np.testing.assert_allclose(c.numpy().reshape(8), np.asarray(q, np.float32) + np.array([0.0, 0.0] * 4), atol=6e-4)
+        bad = views.copy()
+        bad[1, 0:2] += 0.2  # the mirrored view put one corner 64 px away
+        c, s = models.FlipEnsemble(_ViewTable(bad, np.ones((4, 4))))(torch.zeros(1, 3, 180, 320))
+        err_px = np.abs((c.numpy().reshape(4, 2) - np.asarray(q).reshape(4, 2)) * [320, 180])
+        self.assertLess(err_px.max(), 1e-3)
+        self.assertLess(float(s.min()), 0.01)
+        self.assertGreater(float(s.max()), 0.99)
+
+
 class Training(unittest.TestCase):
     def test_rt_steps_reduce_the_loss(self):
         torch.manual_seed(0)
@@ -116,7 +172,7 @@ class ExportRoundTrip(unittest.TestCase):
             self.assertTrue(os.path.exists(os.path.join(run, "curves.png")))
             self.assertIsNotNone(res["val"])
             out = os.path.join(d, "m.onnx")
-            r = export.export(run, out, reference=os.path.join(d, "ref"))
+            r = export.export(run, out, reference=os.path.join(d, "ref"), tta="none")
             self.assertLessEqual(max(r["max_abs_diff"].values()), 1e-4)
             m = onnx.load(out)
             meta = {p.key: p.value for p in m.metadata_props}
@@ -141,6 +197,19 @@ class ExportRoundTrip(unittest.TestCase):
             s, preds, _ = evaluate.evaluate(out, os.path.join(d, "ds"), "splits/test.txt")
             np.testing.assert_allclose(preds, fit.predict_rt(net, data.images(data.load(os.path.join(d, "ds"), "splits/test.txt"))), atol=1e-4)
             self.assertEqual(len(s["mae"]), 4)
+            # The default export: the flip ensemble in the graph, same contract.
+            out4 = os.path.join(d, "m4.onnx")
+            r4 = export.export(run, out4)
+            self.assertLessEqual(max(r4["max_abs_diff"].values()), 1e-4)
+            self.assertEqual({p.key: p.value for p in onnx.load(out4).metadata_props}["train.tta"], "flip4")
+            sess4 = ort.InferenceSession(out4, providers=["CPUExecutionProvider"])
+            self.assertEqual(sess4.get_inputs()[0].shape, [1, 3, 180, 320])
+            self.assertEqual([list(o.shape) for o in sess4.get_outputs()], [[1, 8], [1, 4]])
+            with torch.no_grad():
+                ec, es = models.FlipEnsemble(models.RTExport(net).eval())(x)
+            oc4, os4 = sess4.run(None, {"image": x.numpy()})
+            np.testing.assert_allclose(oc4, ec.numpy(), atol=1e-4)
+            np.testing.assert_allclose(os4, es.numpy(), atol=1e-4)
 
     def test_kfold_rt_writes_per_fold_results(self):
         from train import kfold
