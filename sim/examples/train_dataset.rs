@@ -36,7 +36,33 @@ struct Args {
     seed: u64,
     out: PathBuf,
     testset: Option<PathBuf>,
+    mix: Mix,
 }
+
+/// How often each subset is drawn. `Default` is the mix the shipped model
+/// was first trained on (40 % general, 10 % each test subset); `Hard`
+/// weights the subsets where that model made its largest errors (tea-bag
+/// look-alike and occluding distractors, low light, steep views, shadows)
+/// for fine-tuning. The default's random stream is unchanged, so seeded
+/// datasets written before `--mix` existed are reproduced exactly.
+#[derive(Clone, Copy, PartialEq)]
+enum Mix {
+    Default,
+    Hard,
+}
+
+/// `Mix::Hard` weights in twentieths: distractors 30 %, low light 20 %,
+/// shadow over a corner 15 %, general 15 %, steep view 10 %, clean 5 %,
+/// motion blur 5 %.
+const HARD_MIX: [(&str, u32); 7] = [
+    ("distractors", 6),
+    ("low_light", 4),
+    ("shadow_corner", 3),
+    ("general", 3),
+    ("steep_view", 2),
+    ("clean", 1),
+    ("motion_blur", 1),
+];
 
 fn parse_args() -> Result<Args> {
     let mut a = Args {
@@ -44,6 +70,7 @@ fn parse_args() -> Result<Args> {
         seed: 1,
         out: PathBuf::new(),
         testset: None,
+        mix: Mix::Default,
     };
     let mut it = std::env::args().skip(1);
     while let Some(k) = it.next() {
@@ -53,7 +80,16 @@ fn parse_args() -> Result<Args> {
             "--seed" => a.seed = v()?.parse().context("--seed")?,
             "--out" => a.out = PathBuf::from(v()?),
             "--testset" => a.testset = Some(PathBuf::from(v()?)),
-            _ => bail!("unknown argument {k} (--count N --seed S --out DIR [--testset FILE])"),
+            "--mix" => {
+                a.mix = match v()?.as_str() {
+                    "default" => Mix::Default,
+                    "hard" => Mix::Hard,
+                    m => bail!("--mix: unknown mix {m:?} (default, hard)"),
+                }
+            }
+            _ => bail!(
+                "unknown argument {k} (--count N --seed S --out DIR [--mix default|hard] [--testset FILE])"
+            ),
         }
     }
     if a.out.as_os_str().is_empty() {
@@ -65,16 +101,31 @@ fn parse_args() -> Result<Args> {
 /// One training image drawn like `testset::generate_v1`, wider ranges.
 /// `general` is not a test subset: `testset::subset_ranges` gives it the
 /// default scene ranges (the general mix).
-fn draw(rng: &mut ChaCha8Rng, k: Intrinsics, id: usize) -> TestImage {
+fn draw(rng: &mut ChaCha8Rng, k: Intrinsics, id: usize, mix: Mix) -> TestImage {
     loop {
-        let subset = match rng.random_range(0..10) {
-            0..=3 => "general",
-            4 => "clean",
-            5 => "low_light",
-            6 => "shadow_corner",
-            7 => "distractors",
-            8 => "motion_blur",
-            _ => "steep_view",
+        let subset = match mix {
+            Mix::Default => match rng.random_range(0..10) {
+                0..=3 => "general",
+                4 => "clean",
+                5 => "low_light",
+                6 => "shadow_corner",
+                7 => "distractors",
+                8 => "motion_blur",
+                _ => "steep_view",
+            },
+            Mix::Hard => {
+                let total: u32 = HARD_MIX.iter().map(|(_, w)| w).sum();
+                let mut r = rng.random_range(0..total);
+                let mut pick = HARD_MIX[0].0;
+                for (name, w) in HARD_MIX {
+                    if r < w {
+                        pick = name;
+                        break;
+                    }
+                    r -= w;
+                }
+                pick
+            }
         };
         let seed: u64 = rng.random();
         let scene = SceneParams::random(seed, &testset::subset_ranges(subset));
@@ -210,7 +261,7 @@ fn main() -> Result<()> {
         None => {
             let k = Intrinsics::zed_mini_320x180();
             let mut rng = ChaCha8Rng::seed_from_u64(a.seed);
-            (0..a.count).map(|i| draw(&mut rng, k, i)).collect()
+            (0..a.count).map(|i| draw(&mut rng, k, i, a.mix)).collect()
         }
     };
     write_dataset(&a.out, &images, a.seed)?;
