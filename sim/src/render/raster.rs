@@ -233,8 +233,24 @@ struct BagGeom {
     string_bbox: Bbox,
     /// Around the string's points only: gates the segment distances.
     cord_bbox: Bbox,
+    /// Around each segment of the string (its two points' boxes): a point
+    /// outside all of them (by more than its footprint) is more than 2 mm
+    /// from the string, so the string neither covers it nor puts an edge
+    /// within its footprint.
+    seg_bboxes: Vec<Bbox>,
     string_color: [f32; 3],
     tag: Option<(Obj, [f32; 3])>,
+}
+
+impl BagGeom {
+    /// Whether the string can matter anywhere in `area` (footprint `fp`):
+    /// some segment's box, widened by `fp`, meets it. Where it does not,
+    /// every point is over 2 mm − rounding from the cord, so `albedo`'s
+    /// cord test finds neither a hit nor an edge within the footprint.
+    #[inline]
+    fn near_cord(&self, area: &Bbox, fp: f32) -> bool {
+        area.overlaps(&self.cord_bbox, fp) && self.seg_bboxes.iter().any(|s| area.overlaps(s, fp))
+    }
 }
 
 #[derive(Debug, Clone)]
@@ -272,6 +288,9 @@ pub(super) struct TableView<'a> {
     pub(super) origin: [f32; 2],
     pub(super) rot: [f32; 2],
     pub(super) detail: &'a Texture,
+    /// `detail`'s first channel, one byte a texel in the same layout, plus
+    /// 3 bytes of padding (for 4-byte gathers at byte offsets).
+    pub(super) detail_r: &'a [u8],
     pub(super) detail_gain: f32,
     pub(super) shadow: Option<&'a ShadowGeom>,
     pub(super) ambient: f32,
@@ -294,6 +313,8 @@ pub struct Scene {
     /// cos, sin of the grain angle.
     table_rot: [f32; 2],
     detail: Texture,
+    /// See [`TableView::detail_r`].
+    detail_r: Vec<u8>,
     detail_gain: f32,
     target: TargetGeom,
     above: Vec<Obj>,
@@ -566,6 +587,10 @@ impl Scene {
                     string_bbox = string_bbox.union(obj.bbox);
                     tag = Some((obj, t.ink));
                 }
+                let seg_bboxes = string
+                    .windows(2)
+                    .map(|w| Bbox::around(w[0], 0.002).union(Bbox::around(w[1], 0.002)))
+                    .collect();
                 TargetGeom::Bag(Box::new(BagGeom {
                     frame,
                     hl,
@@ -577,6 +602,7 @@ impl Scene {
                     ao_shift,
                     string,
                     string_bbox,
+                    seg_bboxes,
                     // No string: an empty box (nothing is inside it).
                     cord_bbox: cord_bbox.unwrap_or(Bbox {
                         x0: f32::INFINITY,
@@ -670,6 +696,8 @@ impl Scene {
         let l = &params.lighting;
         let wb = white_balance(l.color_temp_k);
         let gain = wb.map(|w| w * l.exposure.max(0.0));
+        let detail = detail_texture(hash64(seed ^ 0xDE7A));
+        let detail_r = detail.data.iter().map(|t| t[0]).chain([0; 3]).collect();
         Ok(Self {
             params: params.clone(),
             table,
@@ -682,7 +710,8 @@ impl Scene {
                 params.table.angle.cos() as f32,
                 params.table.angle.sin() as f32,
             ],
-            detail: detail_texture(hash64(seed ^ 0xDE7A)),
+            detail,
+            detail_r,
             detail_gain: 0.05 + 0.15 * params.table.roughness,
             target,
             above,
@@ -890,7 +919,15 @@ impl Scene {
             return false;
         }
         let target = match &self.target {
-            TargetGeom::Bag(b) => area.overlaps(&b.bbox, fp) || area.overlaps(&b.string_bbox, fp),
+            // Within the string's box only the tag and the cord matter
+            // (`albedo`), so their own boxes decide.
+            TargetGeom::Bag(b) => {
+                area.overlaps(&b.bbox, fp)
+                    || b.tag
+                        .as_ref()
+                        .is_some_and(|(t, _)| area.overlaps(&t.bbox, fp))
+                    || b.near_cord(area, fp)
+            }
             TargetGeom::Tags(t) => area.overlaps(&t.bbox, fp),
         };
         !target
@@ -909,6 +946,7 @@ impl Scene {
             origin: self.table_origin,
             rot: self.table_rot,
             detail: &self.detail,
+            detail_r: &self.detail_r,
             detail_gain: self.detail_gain,
             shadow: self.shadow.as_ref(),
             ambient: self.ambient,
@@ -950,7 +988,7 @@ impl Scene {
             .tag
             .as_ref()
             .is_some_and(|(t, _)| area.overlaps(&t.bbox, fp));
-        !tag && !area.overlaps(&b.cord_bbox, fp)
+        !tag && !b.near_cord(area, fp)
             && !self
                 .below
                 .iter()
@@ -1611,25 +1649,19 @@ fn render_pass_impl<const AVX2: bool>(
                 let mut k0 = 0;
                 #[cfg(target_arch = "x86_64")]
                 if AVX2 {
-                    while k0 + 8 <= n {
-                        let g =
-                            |a: &[f32; SPAN]| -> [f32; 8] { std::array::from_fn(|q| a[k0 + q]) };
-                        let mut rgb = [[0.0f32; 3]; 8];
+                    // SPAN is 8: one group, written straight into the row.
+                    if n == 8 {
+                        let out: &mut [[f32; 3]; 8] =
+                            (&mut row[i0..i0 + 8]).try_into().expect("8 pixels");
                         // SAFETY: AVX2 is true only in the copy of this loop
                         // that `render_pass` runs after detecting AVX2.
-                        let done = unsafe {
-                            super::simd::table8(&view, &g(&xs), &g(&ys), &g(&fps), &mut rgb)
-                        };
-                        for (q, c) in rgb.iter().enumerate() {
-                            let k = k0 + q;
-                            let c = if done {
-                                *c
-                            } else {
-                                scene.sample_table(xs[k], ys[k], fps[k])
-                            };
-                            row[i0 + k] = c;
+                        let done = unsafe { super::simd::table8(&view, &xs, &ys, &fps, out) };
+                        if !done {
+                            for (k, c) in out.iter_mut().enumerate() {
+                                *c = scene.sample_table(xs[k], ys[k], fps[k]);
+                            }
                         }
-                        k0 += 8;
+                        k0 = 8;
                     }
                 }
                 for k in k0..n {

@@ -33,6 +33,20 @@ fn floor_frac(x: __m256) -> (__m256i, __m256) {
 #[inline]
 #[target_feature(enable = "avx2")]
 unsafe fn sample_wrap<const N: usize>(tex: &Texture, x: __m256, y: __m256) -> [__m256; N] {
+    unsafe { sample_wrap_from::<N, 4>(tex, tex.data.as_ptr() as *const i32, x, y) }
+}
+
+/// [`sample_wrap`] reading texels from `base` with gather scale `SCALE`:
+/// 4 for the texture's own 4-byte texels, 1 for a copy of its first
+/// channel as bytes (same layout; N = 1 only).
+#[inline]
+#[target_feature(enable = "avx2")]
+unsafe fn sample_wrap_from<const N: usize, const SCALE: i32>(
+    tex: &Texture,
+    base: *const i32,
+    x: __m256,
+    y: __m256,
+) -> [__m256; N] {
     unsafe {
         let half = _mm256_set1_ps(0.5);
         let (ix, tx) = floor_frac(_mm256_sub_ps(x, half));
@@ -44,7 +58,7 @@ unsafe fn sample_wrap<const N: usize>(tex: &Texture, x: __m256, y: __m256) -> [_
         let y0 = _mm256_and_si256(iy, mh);
         let x1 = _mm256_and_si256(_mm256_add_epi32(x0, one_i), mw);
         let y1 = _mm256_and_si256(_mm256_add_epi32(y0, one_i), mh);
-        gather_blend::<N>(tex, x0, y0, x1, y1, tx, ty)
+        gather_blend::<N, SCALE>(tex, base, x0, y0, x1, y1, tx, ty)
     }
 }
 
@@ -53,8 +67,9 @@ unsafe fn sample_wrap<const N: usize>(tex: &Texture, x: __m256, y: __m256) -> [_
 #[inline]
 #[target_feature(enable = "avx2")]
 #[allow(clippy::too_many_arguments)]
-unsafe fn gather_blend<const N: usize>(
+unsafe fn gather_blend<const N: usize, const SCALE: i32>(
     tex: &Texture,
+    base: *const i32,
     x0: __m256i,
     y0: __m256i,
     x1: __m256i,
@@ -78,12 +93,12 @@ unsafe fn gather_blend<const N: usize>(
             )
         };
         let (c0, c1, r0, r1) = (col(x0), col(x1), row(y0), row(y1));
-        let base = tex.data.as_ptr() as *const i32;
-        // Indices are in range: masked coordinates inside the texture.
-        let a = _mm256_i32gather_epi32::<4>(base, _mm256_add_epi32(r0, c0));
-        let b = _mm256_i32gather_epi32::<4>(base, _mm256_add_epi32(r0, c1));
-        let c = _mm256_i32gather_epi32::<4>(base, _mm256_add_epi32(r1, c0));
-        let d = _mm256_i32gather_epi32::<4>(base, _mm256_add_epi32(r1, c1));
+        // Indices are in range: masked coordinates inside the texture (a
+        // byte copy carries 3 bytes of padding for the 4-byte reads).
+        let a = _mm256_i32gather_epi32::<SCALE>(base, _mm256_add_epi32(r0, c0));
+        let b = _mm256_i32gather_epi32::<SCALE>(base, _mm256_add_epi32(r0, c1));
+        let c = _mm256_i32gather_epi32::<SCALE>(base, _mm256_add_epi32(r1, c0));
+        let d = _mm256_i32gather_epi32::<SCALE>(base, _mm256_add_epi32(r1, c1));
         let one = _mm256_set1_ps(1.0);
         let (ux, uy) = (_mm256_sub_ps(one, tx), _mm256_sub_ps(one, ty));
         let wa = _mm256_mul_ps(ux, uy);
@@ -191,7 +206,10 @@ unsafe fn table_albedo8(
         }
         let mut alb = sample_wrap::<3>(&t.table[level], tu, tv);
         if grain == 0xFF {
-            let [d] = sample_wrap::<1>(t.detail, gx, gy);
+            // The grain's first channel as bytes: a quarter of the cache
+            // footprint, the same texel values.
+            debug_assert!(t.detail_r.len() >= t.detail.data.len() + 3);
+            let [d] = sample_wrap_from::<1, 1>(t.detail, t.detail_r.as_ptr() as *const i32, gx, gy);
             let f = _mm256_add_ps(
                 _mm256_set1_ps(1.0),
                 _mm256_mul_ps(
@@ -280,15 +298,88 @@ fn light8(t: &TableView<'_>, x: __m256, y: __m256) -> __m256 {
 #[inline]
 #[target_feature(enable = "avx2")]
 fn store_lit(t: &TableView<'_>, alb: [__m256; 3], e: __m256, out: &mut [[f32; 3]; 8]) {
-    let mut lanes = [[0.0f32; 8]; 3];
-    for k in 0..3 {
+    let c: [__m256; 3] = std::array::from_fn(|k| {
         let l = _mm256_mul_ps(_mm256_set1_ps(t.gain[k]), e);
-        // SAFETY: each lane array holds 8 floats.
-        unsafe { _mm256_storeu_ps(lanes[k].as_mut_ptr(), _mm256_mul_ps(alb[k], l)) };
+        _mm256_mul_ps(alb[k], l)
+    });
+    let v = interleave3(c);
+    let p = out.as_mut_ptr() as *mut f32;
+    // SAFETY: `out` holds 24 contiguous floats.
+    unsafe {
+        _mm256_storeu_ps(p, v[0]);
+        _mm256_storeu_ps(p.add(8), v[1]);
+        _mm256_storeu_ps(p.add(16), v[2]);
     }
-    for (i, o) in out.iter_mut().enumerate() {
-        *o = [lanes[0][i], lanes[1][i], lanes[2][i]];
+}
+
+/// Eight RGB triples (24 consecutive floats in three vectors) split into
+/// their R, G and B lanes: pure data movement.
+#[inline]
+#[target_feature(enable = "avx2")]
+fn deinterleave3(v: [__m256; 3]) -> [__m256; 3] {
+    // Channel c of pixel q sits at float 3q + c: vector (3q + c) / 8, lane
+    // (3q + c) % 8. Per channel, permute each vector so its elements land
+    // in their pixel's lane, then blend the three.
+    let idx = |c: usize, src: usize| {
+        let mut a = [0i32; 8];
+        for (q, v) in a.iter_mut().enumerate() {
+            let f = 3 * q + c;
+            if f / 8 == src {
+                *v = (f % 8) as i32;
+            }
+        }
+        // SAFETY: `a` holds eight i32.
+        unsafe { _mm256_loadu_si256(a.as_ptr() as *const __m256i) }
+    };
+    macro_rules! chan {
+        ($c:expr, $m0:expr, $m1:expr) => {{
+            let a = _mm256_permutevar8x32_ps(v[0], idx($c, 0));
+            let b = _mm256_permutevar8x32_ps(v[1], idx($c, 1));
+            let d = _mm256_permutevar8x32_ps(v[2], idx($c, 2));
+            _mm256_blend_ps::<$m1>(_mm256_blend_ps::<$m0>(a, b), d)
+        }};
     }
+    // Pixels (lanes) taken from vector 1 (mask m0) and vector 2 (mask m1):
+    // R (floats 0, 3, …, 21): 3..=5 and 6, 7; G (1, 4, …, 22): 3, 4 and
+    // 5..=7; B (2, 5, …, 23): 2..=4 and 5..=7.
+    [
+        chan!(0, 0b0011_1000, 0b1100_0000),
+        chan!(1, 0b0001_1000, 0b1110_0000),
+        chan!(2, 0b0001_1100, 0b1110_0000),
+    ]
+}
+
+/// The inverse of [`deinterleave3`]: R, G, B lanes to eight triples.
+#[inline]
+#[target_feature(enable = "avx2")]
+fn interleave3(c: [__m256; 3]) -> [__m256; 3] {
+    // Output vector o, lane l holds float f = 8o + l: pixel f / 3,
+    // channel f % 3.
+    let idx = |o: usize, ch: usize| {
+        let mut a = [0i32; 8];
+        for (l, v) in a.iter_mut().enumerate() {
+            let f = 8 * o + l;
+            if f % 3 == ch {
+                *v = (f / 3) as i32;
+            }
+        }
+        // SAFETY: `a` holds eight i32.
+        unsafe { _mm256_loadu_si256(a.as_ptr() as *const __m256i) }
+    };
+    macro_rules! out {
+        ($o:expr, $m1:expr, $m2:expr) => {{
+            let r = _mm256_permutevar8x32_ps(c[0], idx($o, 0));
+            let g = _mm256_permutevar8x32_ps(c[1], idx($o, 1));
+            let b = _mm256_permutevar8x32_ps(c[2], idx($o, 2));
+            _mm256_blend_ps::<$m2>(_mm256_blend_ps::<$m1>(r, g), b)
+        }};
+    }
+    // Masks: lanes l with (8o + l) % 3 == 1 (green) and == 2 (blue).
+    [
+        out!(0, 0b1001_0010, 0b0010_0100),
+        out!(1, 0b0010_0100, 0b0100_1001),
+        out!(2, 0b0100_1001, 0b1001_0010),
+    ]
 }
 
 /// Linear RGB of the table (albedo × light) at eight table points, as the
@@ -297,6 +388,7 @@ fn store_lit(t: &TableView<'_>, alb: [__m256; 3], e: __m256, out: &mut [[f32; 3]
 ///
 /// # Safety
 /// The CPU must support AVX2.
+#[inline]
 #[target_feature(enable = "avx2")]
 pub(crate) unsafe fn table8(
     t: &TableView<'_>,
@@ -357,7 +449,7 @@ unsafe fn sample_clamp4(tex: &Texture, x: __m256, y: __m256) -> [__m256; 4] {
             _mm256_add_epi32(y0, one_i),
             _mm256_set1_epi32((tex.h - 1) as i32),
         );
-        gather_blend::<4>(tex, x0, y0, x1, y1, tx, ty)
+        gather_blend::<4, 4>(tex, tex.data.as_ptr() as *const i32, x0, y0, x1, y1, tx, ty)
     }
 }
 
@@ -573,13 +665,13 @@ pub(crate) unsafe fn finish8(
             ),
             zero,
         );
-        let mut ch = [[0.0f32; 8]; 3];
-        for (q, p) in rgb[..8].iter().enumerate() {
-            ch[0][q] = p[0];
-            ch[1][q] = p[1];
-            ch[2][q] = p[2];
-        }
-        let c = ch.map(|a| _mm256_loadu_ps(a.as_ptr()));
+        let p = rgb.as_ptr() as *const f32;
+        // `rgb` holds at least 8 triples: 24 contiguous floats.
+        let c = deinterleave3([
+            _mm256_loadu_ps(p),
+            _mm256_loadu_ps(p.add(8)),
+            _mm256_loadu_ps(p.add(16)),
+        ]);
         let lum = _mm256_mul_ps(
             _mm256_add_ps(
                 _mm256_add_ps(
@@ -601,7 +693,7 @@ pub(crate) unsafe fn finish8(
             _mm256_set1_ps(2.449),
         );
         let scale = _mm256_set1_ps((f.lut32.len() - 1) as f32);
-        let mut px = [[0i32; 8]; 3];
+        let mut px = [_mm256_setzero_si256(); 3];
         for k in 0..3 {
             let s = _mm256_max_ps(_mm256_mul_ps(c[k], v), zero);
             let val = _mm256_add_ps(s, _mm256_mul_ps(sigma, tri[k]));
@@ -609,14 +701,30 @@ pub(crate) unsafe fn finish8(
             let cl = _mm256_min_ps(_mm256_max_ps(val, zero), one);
             let idx = _mm256_cvttps_epi32(_mm256_mul_ps(cl, scale));
             // Indices lie in 0..=len-1 (cl in [0, 1]).
-            let g = _mm256_i32gather_epi32::<4>(f.lut32.as_ptr(), idx);
-            _mm256_storeu_si256(px[k].as_mut_ptr() as *mut __m256i, g);
+            px[k] = _mm256_i32gather_epi32::<4>(f.lut32.as_ptr(), idx);
         }
-        for q in 0..8 {
-            out[3 * q] = px[0][q] as u8;
-            out[3 * q + 1] = px[1][q] as u8;
-            out[3 * q + 2] = px[2][q] as u8;
-        }
+        // Bytes 0..=255: pack R, G, B of each pixel into one dword, squeeze
+        // out the fourth bytes within each 128-bit half, then move the two
+        // halves' 12 bytes together.
+        let rgbx = _mm256_or_si256(
+            _mm256_or_si256(px[0], _mm256_slli_epi32(px[1], 8)),
+            _mm256_slli_epi32(px[2], 16),
+        );
+        let packed = _mm256_shuffle_epi8(
+            rgbx,
+            _mm256_setr_epi8(
+                0, 1, 2, 4, 5, 6, 8, 9, 10, 12, 13, 14, -1, -1, -1, -1, 0, 1, 2, 4, 5, 6, 8, 9, 10,
+                12, 13, 14, -1, -1, -1, -1,
+            ),
+        );
+        let bytes = _mm256_permutevar8x32_epi32(packed, _mm256_setr_epi32(0, 1, 2, 4, 5, 6, 3, 7));
+        let o = out.as_mut_ptr();
+        // `out` holds at least 24 bytes (asserted above).
+        _mm_storeu_si128(o as *mut __m128i, _mm256_castsi256_si128(bytes));
+        _mm_storel_epi64(
+            o.add(16) as *mut __m128i,
+            _mm256_extracti128_si256::<1>(bytes),
+        );
     }
 }
 
@@ -636,6 +744,7 @@ pub(crate) struct HitPose {
 /// # Safety
 /// The CPU must support AVX2; the slices hold at least 8 entries; the
 /// camera is above the table (`c[2] > 0`).
+#[inline]
 #[target_feature(enable = "avx2")]
 pub(crate) unsafe fn hit8(
     p: &HitPose,
