@@ -284,21 +284,48 @@ pub(super) struct ShadowGeom {
 #[derive(Debug, Clone, Copy)]
 pub(super) struct TableView<'a> {
     pub(super) table: &'a [Texture],
-    pub(super) texel_per_m: f32,
-    pub(super) origin: [f32; 2],
-    pub(super) rot: [f32; 2],
     pub(super) detail: &'a Texture,
     /// `detail`'s first channel, one byte a texel in the same layout, plus
     /// 3 bytes of padding (for 4-byte gathers at byte offsets).
     pub(super) detail_r: &'a [u8],
-    pub(super) detail_gain: f32,
     pub(super) shadow: Option<&'a ShadowGeom>,
-    pub(super) ambient: f32,
-    pub(super) directional: f32,
-    pub(super) hotspot: [f32; 2],
-    pub(super) hotspot_inv_r2: f32,
-    pub(super) hotspot_gain: f32,
-    pub(super) gain: [f32; 3],
+    /// The scene's table and lighting constants as eight-lane splats.
+    pub(super) splat: TableSplat,
+}
+
+/// A [`TableView`]'s per-frame constants, each repeated in eight lanes,
+/// made once per pass: the SIMD kernels read them as memory operands
+/// instead of broadcasting them again for every group of eight pixels.
+/// The values are exactly the scalars the kernels broadcast before.
+#[derive(Debug, Clone, Copy)]
+#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+pub(super) struct TableSplat {
+    /// `texel_per_m / 2^level` per mip level.
+    pub(super) ks: [[f32; 8]; 3],
+    /// Per mip level: texture width − 1, height − 1 and width / 4.
+    pub(super) table_m: [[[i32; 8]; 3]; 3],
+    /// The same for `detail`.
+    pub(super) detail_m: [[i32; 8]; 3],
+    pub(super) texel_per_m: [f32; 8],
+    /// cos, sin and −sin of the grain angle.
+    pub(super) rot: [[f32; 8]; 3],
+    pub(super) origin: [[f32; 8]; 2],
+    pub(super) detail_gain: [f32; 8],
+    pub(super) ambient: [f32; 8],
+    pub(super) directional: [f32; 8],
+    pub(super) hotspot: [[f32; 8]; 2],
+    pub(super) hotspot_inv_r2: [f32; 8],
+    pub(super) hotspot_gain: [f32; 8],
+    pub(super) gain: [[f32; 8]; 3],
+}
+
+/// Width − 1, height − 1 and width / 4 of `t`, splatted.
+fn tex_masks(t: &Texture) -> [[i32; 8]; 3] {
+    [
+        [(t.w - 1) as i32; 8],
+        [(t.h - 1) as i32; 8],
+        [(t.w >> 2) as i32; 8],
+    ]
 }
 
 /// A scene compiled for rendering: textures generated, shapes prepared.
@@ -319,6 +346,10 @@ pub struct Scene {
     target: TargetGeom,
     above: Vec<Obj>,
     below: Vec<Obj>,
+    /// Union of every box [`Scene::only_table`] tests (shapes above and
+    /// below, the target's, its tag's and its cord's): an area that misses
+    /// it, widened by the larger margin, misses each of them.
+    shapes_bbox: Bbox,
     shadow: Option<ShadowGeom>,
     ambient: f32,
     directional: f32,
@@ -698,6 +729,24 @@ impl Scene {
         let gain = wb.map(|w| w * l.exposure.max(0.0));
         let detail = detail_texture(hash64(seed ^ 0xDE7A));
         let detail_r = detail.data.iter().map(|t| t[0]).chain([0; 3]).collect();
+        let mut shapes_bbox = Bbox {
+            x0: f32::INFINITY,
+            y0: f32::INFINITY,
+            x1: f32::NEG_INFINITY,
+            y1: f32::NEG_INFINITY,
+        };
+        for o in above.iter().chain(&below) {
+            shapes_bbox = shapes_bbox.union(o.bbox);
+        }
+        match &target {
+            TargetGeom::Bag(b) => {
+                shapes_bbox = shapes_bbox.union(b.bbox).union(b.cord_bbox);
+                if let Some((t, _)) = &b.tag {
+                    shapes_bbox = shapes_bbox.union(t.bbox);
+                }
+            }
+            TargetGeom::Tags(t) => shapes_bbox = shapes_bbox.union(t.bbox),
+        }
         Ok(Self {
             params: params.clone(),
             table,
@@ -716,6 +765,7 @@ impl Scene {
             target,
             above,
             below,
+            shapes_bbox,
             shadow,
             ambient: l.ambient.max(0.0),
             directional: l.directional.max(0.0),
@@ -915,6 +965,14 @@ impl Scene {
     /// it. There [`Scene::sample`] is exactly the table's colour with no
     /// edge nearby, so a whole span of pixels can skip the shape tests.
     fn only_table(&self, area: &Bbox, fp: f32) -> bool {
+        // Far from every shape: one test. Float subtraction rounds
+        // monotonically, so missing the union widened by the largest
+        // margin (fp + AO_REACH ≥ fp) implies missing each box below
+        // (the cord's segment boxes lie within its `cord_bbox`, which
+        // `near_cord` tests first).
+        if !area.overlaps(&self.shapes_bbox, fp + AO_REACH) {
+            return true;
+        }
         if self.above.iter().any(|o| area.overlaps(&o.bbox, fp)) {
             return false;
         }
@@ -942,19 +1000,28 @@ impl Scene {
     pub(super) fn table_view(&self) -> TableView<'_> {
         TableView {
             table: &self.table,
-            texel_per_m: self.table_texel_per_m,
-            origin: self.table_origin,
-            rot: self.table_rot,
             detail: &self.detail,
             detail_r: &self.detail_r,
-            detail_gain: self.detail_gain,
             shadow: self.shadow.as_ref(),
-            ambient: self.ambient,
-            directional: self.directional,
-            hotspot: self.hotspot,
-            hotspot_inv_r2: self.hotspot_inv_r2,
-            hotspot_gain: self.hotspot_gain,
-            gain: self.gain,
+            splat: TableSplat {
+                ks: std::array::from_fn(|level| [self.table_texel_per_m / (1 << level) as f32; 8]),
+                table_m: std::array::from_fn(|level| tex_masks(&self.table[level])),
+                detail_m: tex_masks(&self.detail),
+                texel_per_m: [self.table_texel_per_m; 8],
+                rot: [
+                    [self.table_rot[0]; 8],
+                    [self.table_rot[1]; 8],
+                    [-self.table_rot[1]; 8],
+                ],
+                origin: self.table_origin.map(|v| [v; 8]),
+                detail_gain: [self.detail_gain; 8],
+                ambient: [self.ambient; 8],
+                directional: [self.directional; 8],
+                hotspot: self.hotspot.map(|v| [v; 8]),
+                hotspot_inv_r2: [self.hotspot_inv_r2; 8],
+                hotspot_gain: [self.hotspot_gain; 8],
+                gain: self.gain.map(|v| [v; 8]),
+            },
         }
     }
 
@@ -1122,19 +1189,8 @@ impl Finish<'_> {
         let mut i0 = 0;
         #[cfg(target_arch = "x86_64")]
         if self.simd && std::arch::is_x86_feature_detected!("avx2") {
-            while i0 + 8 <= rgb.len() {
-                // SAFETY: AVX2 detected just above.
-                unsafe {
-                    super::simd::finish8(
-                        self,
-                        base + i0,
-                        &rgb[i0..i0 + 8],
-                        &r2[i0..i0 + 8],
-                        &mut out[3 * i0..3 * i0 + 24],
-                    )
-                };
-                i0 += 8;
-            }
+            // SAFETY: AVX2 detected just above; `r2` and `out` match `rgb`.
+            i0 = unsafe { super::simd::finish_row(self, base, rgb, r2, out) };
         }
         for i in i0..rgb.len() {
             self.pixel(base + i, rgb[i], r2[i], &mut out[3 * i..3 * i + 3]);

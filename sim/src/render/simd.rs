@@ -16,6 +16,23 @@ use std::arch::x86_64::*;
 use super::raster::{Finish, TableView};
 use super::texture::Texture;
 
+/// Eight lanes of a precomputed splat (a load the compiler can fold into
+/// the instruction that uses it).
+#[inline]
+#[target_feature(enable = "avx2")]
+fn ld(a: &[f32; 8]) -> __m256 {
+    // SAFETY: `a` holds eight floats.
+    unsafe { _mm256_loadu_ps(a.as_ptr()) }
+}
+
+/// [`ld`] for integer lanes.
+#[inline]
+#[target_feature(enable = "avx2")]
+fn ldi(a: &[i32; 8]) -> __m256i {
+    // SAFETY: `a` holds eight i32.
+    unsafe { _mm256_loadu_si256(a.as_ptr() as *const __m256i) }
+}
+
 /// `ffloor` of texel coordinates (x − 0.5) as floats and integer texel
 /// indices; coordinates must be within ±2²⁴ (checked by the caller).
 #[inline]
@@ -29,20 +46,15 @@ fn floor_frac(x: __m256) -> (__m256i, __m256) {
     (_mm256_cvttps_epi32(f), _mm256_sub_ps(x, f))
 }
 
-/// Bilinear lookup of the first `N` channels, like `Texture::sample_wrap_n`.
-#[inline]
-#[target_feature(enable = "avx2")]
-unsafe fn sample_wrap<const N: usize>(tex: &Texture, x: __m256, y: __m256) -> [__m256; N] {
-    unsafe { sample_wrap_from::<N, 4>(tex, tex.data.as_ptr() as *const i32, x, y) }
-}
-
-/// [`sample_wrap`] reading texels from `base` with gather scale `SCALE`:
-/// 4 for the texture's own 4-byte texels, 1 for a copy of its first
-/// channel as bytes (same layout; N = 1 only).
+/// Bilinear lookup of the first `N` channels, like `Texture::sample_wrap_n`,
+/// reading texels from `base` with gather scale `SCALE`: 4 for a texture's
+/// own 4-byte texels, 1 for a copy of its first channel as bytes (same
+/// layout; N = 1 only). `m`: the texture's width − 1, height − 1 and
+/// width / 4, splatted (`tex_masks`).
 #[inline]
 #[target_feature(enable = "avx2")]
 unsafe fn sample_wrap_from<const N: usize, const SCALE: i32>(
-    tex: &Texture,
+    m: &[[i32; 8]; 3],
     base: *const i32,
     x: __m256,
     y: __m256,
@@ -51,24 +63,25 @@ unsafe fn sample_wrap_from<const N: usize, const SCALE: i32>(
         let half = _mm256_set1_ps(0.5);
         let (ix, tx) = floor_frac(_mm256_sub_ps(x, half));
         let (iy, ty) = floor_frac(_mm256_sub_ps(y, half));
-        let mw = _mm256_set1_epi32((tex.w - 1) as i32);
-        let mh = _mm256_set1_epi32((tex.h - 1) as i32);
+        let mw = ldi(&m[0]);
+        let mh = ldi(&m[1]);
         let one_i = _mm256_set1_epi32(1);
         let x0 = _mm256_and_si256(ix, mw);
         let y0 = _mm256_and_si256(iy, mh);
         let x1 = _mm256_and_si256(_mm256_add_epi32(x0, one_i), mw);
         let y1 = _mm256_and_si256(_mm256_add_epi32(y0, one_i), mh);
-        gather_blend::<N, SCALE>(tex, base, x0, y0, x1, y1, tx, ty)
+        gather_blend::<N, SCALE>(ldi(&m[2]), base, x0, y0, x1, y1, tx, ty)
     }
 }
 
 /// Gather the four texels around each lane and blend their first `N`
-/// channels, as `Texture::blend_n`.
+/// channels, as `Texture::blend_n`; `bw`: the texture's width / 4 in
+/// every lane.
 #[inline]
 #[target_feature(enable = "avx2")]
 #[allow(clippy::too_many_arguments)]
 unsafe fn gather_blend<const N: usize, const SCALE: i32>(
-    tex: &Texture,
+    bw: __m256i,
     base: *const i32,
     x0: __m256i,
     y0: __m256i,
@@ -85,7 +98,6 @@ unsafe fn gather_blend<const N: usize, const SCALE: i32>(
                 _mm256_and_si256(x, three),
             )
         };
-        let bw = _mm256_set1_epi32((tex.w >> 2) as i32);
         let row = |y: __m256i| {
             _mm256_or_si256(
                 _mm256_slli_epi32(_mm256_mullo_epi32(_mm256_srli_epi32(y, 2), bw), 4),
@@ -155,7 +167,8 @@ unsafe fn table_albedo8(
 ) -> Option<[__m256; 3]> {
     unsafe {
         // Mip level, as Scene::table_albedo: one level for the whole group.
-        let texels = _mm256_mul_ps(fp, _mm256_set1_ps(t.texel_per_m));
+        let sp = &t.splat;
+        let texels = _mm256_mul_ps(fp, ld(&sp.texel_per_m));
         let l0 = _mm256_movemask_ps(_mm256_or_ps(
             _mm256_cmp_ps(texels, _mm256_set1_ps(1.5), _CMP_LT_OQ),
             _mm256_cmp_ps(fp, _mm256_setzero_ps(), _CMP_EQ_OQ),
@@ -171,16 +184,13 @@ unsafe fn table_albedo8(
         if grain != 0 && grain != 0xFF {
             return None;
         }
-        let ks = t.texel_per_m / (1 << level) as f32;
-        let (c, s) = (_mm256_set1_ps(t.rot[0]), _mm256_set1_ps(t.rot[1]));
+        // texel_per_m / 2^level, cos and sin of the grain angle.
+        let (c, s) = (ld(&sp.rot[0]), ld(&sp.rot[1]));
         let u = _mm256_add_ps(_mm256_mul_ps(c, x), _mm256_mul_ps(s, y));
-        let v = _mm256_add_ps(
-            _mm256_mul_ps(_mm256_set1_ps(-t.rot[1]), x),
-            _mm256_mul_ps(c, y),
-        );
-        let ksv = _mm256_set1_ps(ks);
-        let tu = _mm256_mul_ps(_mm256_add_ps(u, _mm256_set1_ps(t.origin[0])), ksv);
-        let tv = _mm256_mul_ps(_mm256_add_ps(v, _mm256_set1_ps(t.origin[1])), ksv);
+        let v = _mm256_add_ps(_mm256_mul_ps(ld(&sp.rot[2]), x), _mm256_mul_ps(c, y));
+        let ksv = ld(&sp.ks[level]);
+        let tu = _mm256_mul_ps(_mm256_add_ps(u, ld(&sp.origin[0])), ksv);
+        let tv = _mm256_mul_ps(_mm256_add_ps(v, ld(&sp.origin[1])), ksv);
         // Texel coordinates far outside i32 (rays at the horizon): scalar.
         let lim = _mm256_set1_ps(1.6e7);
         let abs = |a: __m256| _mm256_andnot_ps(_mm256_set1_ps(-0.0), a);
@@ -204,18 +214,18 @@ unsafe fn table_albedo8(
         if _mm256_movemask_ps(far) != 0 {
             return None;
         }
-        let mut alb = sample_wrap::<3>(&t.table[level], tu, tv);
+        let tex = &t.table[level];
+        let mut alb =
+            sample_wrap_from::<3, 4>(&sp.table_m[level], tex.data.as_ptr() as *const i32, tu, tv);
         if grain == 0xFF {
             // The grain's first channel as bytes: a quarter of the cache
             // footprint, the same texel values.
             debug_assert!(t.detail_r.len() >= t.detail.data.len() + 3);
-            let [d] = sample_wrap_from::<1, 1>(t.detail, t.detail_r.as_ptr() as *const i32, gx, gy);
+            let [d] =
+                sample_wrap_from::<1, 1>(&sp.detail_m, t.detail_r.as_ptr() as *const i32, gx, gy);
             let f = _mm256_add_ps(
                 _mm256_set1_ps(1.0),
-                _mm256_mul_ps(
-                    _mm256_set1_ps(t.detail_gain),
-                    _mm256_sub_ps(d, _mm256_set1_ps(0.5)),
-                ),
+                _mm256_mul_ps(ld(&sp.detail_gain), _mm256_sub_ps(d, _mm256_set1_ps(0.5))),
             );
             for a in &mut alb {
                 *a = _mm256_mul_ps(*a, f);
@@ -231,7 +241,8 @@ unsafe fn table_albedo8(
 #[target_feature(enable = "avx2")]
 fn light8(t: &TableView<'_>, x: __m256, y: __m256) -> __m256 {
     // Light, as Scene::light.
-    let mut dir = _mm256_set1_ps(t.directional);
+    let sp = &t.splat;
+    let mut dir = ld(&sp.directional);
     if let Some(sh) = t.shadow {
         let bb = &sh.bbox;
         let inside = _mm256_and_ps(
@@ -278,20 +289,20 @@ fn light8(t: &TableView<'_>, x: __m256, y: __m256) -> __m256 {
             dir = _mm256_blendv_ps(dir, shaded, inside);
         }
     }
-    let hx = _mm256_sub_ps(x, _mm256_set1_ps(t.hotspot[0]));
-    let hy = _mm256_sub_ps(y, _mm256_set1_ps(t.hotspot[1]));
+    let hx = _mm256_sub_ps(x, ld(&sp.hotspot[0]));
+    let hy = _mm256_sub_ps(y, ld(&sp.hotspot[1]));
     let q = _mm256_add_ps(
         _mm256_set1_ps(1.0),
         _mm256_mul_ps(
             _mm256_add_ps(_mm256_mul_ps(hx, hx), _mm256_mul_ps(hy, hy)),
-            _mm256_set1_ps(t.hotspot_inv_r2),
+            ld(&sp.hotspot_inv_r2),
         ),
     );
     let hot = _mm256_add_ps(
         _mm256_set1_ps(1.0),
-        _mm256_div_ps(_mm256_set1_ps(t.hotspot_gain), _mm256_mul_ps(q, q)),
+        _mm256_div_ps(ld(&sp.hotspot_gain), _mm256_mul_ps(q, q)),
     );
-    _mm256_mul_ps(_mm256_add_ps(_mm256_set1_ps(t.ambient), dir), hot)
+    _mm256_mul_ps(_mm256_add_ps(ld(&sp.ambient), dir), hot)
 }
 
 /// `alb × gain × e` per channel, stored to eight RGB triples.
@@ -299,7 +310,7 @@ fn light8(t: &TableView<'_>, x: __m256, y: __m256) -> __m256 {
 #[target_feature(enable = "avx2")]
 fn store_lit(t: &TableView<'_>, alb: [__m256; 3], e: __m256, out: &mut [[f32; 3]; 8]) {
     let c: [__m256; 3] = std::array::from_fn(|k| {
-        let l = _mm256_mul_ps(_mm256_set1_ps(t.gain[k]), e);
+        let l = _mm256_mul_ps(ld(&t.splat.gain[k]), e);
         _mm256_mul_ps(alb[k], l)
     });
     let v = interleave3(c);
@@ -449,7 +460,16 @@ unsafe fn sample_clamp4(tex: &Texture, x: __m256, y: __m256) -> [__m256; 4] {
             _mm256_add_epi32(y0, one_i),
             _mm256_set1_epi32((tex.h - 1) as i32),
         );
-        gather_blend::<4, 4>(tex, tex.data.as_ptr() as *const i32, x0, y0, x1, y1, tx, ty)
+        gather_blend::<4, 4>(
+            _mm256_set1_epi32((tex.w >> 2) as i32),
+            tex.data.as_ptr() as *const i32,
+            x0,
+            y0,
+            x1,
+            y1,
+            tx,
+            ty,
+        )
     }
 }
 
@@ -603,19 +623,47 @@ pub(crate) unsafe fn bag8(
     }
 }
 
-/// The sensor stage for eight consecutive pixels starting at image index
-/// `base`, as the scalar `Finish::pixel` (bit-identical).
+/// [`finish8`] over the whole groups of eight at the start of a row
+/// (`base`: the row's first image index); returns how many pixels it did.
+/// One call per row lets the compiler keep the per-frame constants in
+/// registers across the groups instead of re-broadcasting them per group.
 ///
 /// # Safety
-/// The CPU must support AVX2; `rgb` and `r2` hold 8 entries, `out` 24 bytes.
+/// The CPU must support AVX2; `r2` holds as many entries as `rgb`, `out`
+/// three bytes per entry.
 #[target_feature(enable = "avx2")]
-pub(crate) unsafe fn finish8(
+pub(crate) unsafe fn finish_row(
     f: &Finish<'_>,
     base: usize,
     rgb: &[[f32; 3]],
     r2: &[f32],
     out: &mut [u8],
-) {
+) -> usize {
+    let mut i0 = 0;
+    while i0 + 8 <= rgb.len() {
+        // SAFETY: AVX2 as the caller promises; the slices hold 8 entries.
+        unsafe {
+            finish8(
+                f,
+                base + i0,
+                &rgb[i0..i0 + 8],
+                &r2[i0..i0 + 8],
+                &mut out[3 * i0..3 * i0 + 24],
+            )
+        };
+        i0 += 8;
+    }
+    i0
+}
+
+/// The sensor stage for eight consecutive pixels starting at image index
+/// `base`, as the scalar `Finish::pixel` (bit-identical).
+///
+/// # Safety
+/// The CPU must support AVX2; `rgb` and `r2` hold 8 entries, `out` 24 bytes.
+#[inline]
+#[target_feature(enable = "avx2")]
+unsafe fn finish8(f: &Finish<'_>, base: usize, rgb: &[[f32; 3]], r2: &[f32], out: &mut [u8]) {
     assert!(rgb.len() >= 8 && r2.len() >= 8 && out.len() >= 24);
     unsafe {
         // hash64(seed ^ index) for the eight pixels, two vectors of four

@@ -127,6 +127,11 @@ impl Texture {
     /// Texels are stored in 4 × 4 blocks (one 64-byte cache line each), so
     /// a bilinear footprint usually touches one line whatever the view
     /// direction; `w` and `h` are rounded up to multiples of 4.
+    ///
+    /// Always inlined: each caller's closure then runs in its own loop
+    /// with the caller's constants (out of line, `Scene::new` took 14 %
+    /// more instructions).
+    #[inline(always)]
     pub fn generate(w: usize, h: usize, mut f: impl FnMut(f32, f32) -> [f32; 4]) -> Self {
         let (w, h) = (w.div_ceil(4) * 4, h.div_ceil(4) * 4);
         let mut t = Self {
