@@ -3,7 +3,10 @@
 //! real CNN (`kp_cnn`: four stride-2 3x3 convs, 3->16->32->64->64 channels at
 //! 180x320), each at 1 and 2 intra-op threads, on a 320x180 frame (no
 //! resize) and, for the grid model, on a 1280x720 frame (area resize
-//! included). Also the preprocessing alone (1280x720 -> 320x180).
+//! included). Also the preprocessing alone (1280x720 -> 320x180), and the
+//! shipped model (`models/keypoints-rt.onnx`, flip ensemble in the graph:
+//! four network passes per inference) on a 320x180 frame, the number the
+//! keypoint issue's speed floor (>= 200 inferences/s) is about.
 //!
 //! Needs the onnxruntime wheel (scripts/setup); ORT_DYLIB_PATH overrides.
 
@@ -47,10 +50,14 @@ fn bench(c: &mut Criterion) {
     let big = frame(1280, 720);
     let mut g = c.benchmark_group("onnx");
     g.throughput(Throughput::Elements(1));
-    for model in ["kp_valid", "kp_cnn"] {
+    for (model, path) in [
+        ("kp_valid", "tests/data/models/kp_valid.onnx"),
+        ("kp_cnn", "tests/data/models/kp_cnn.onnx"),
+        ("keypoints-rt", "models/keypoints-rt.onnx"),
+    ] {
         for threads in [1, 2] {
             let mut det = OnnxDetector::load(&OnnxConfig {
-                model: root().join(format!("tests/data/models/{model}.onnx")),
+                model: root().join(path),
                 library: Some(lib.clone()),
                 threads,
                 use_cuda: false,

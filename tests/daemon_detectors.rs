@@ -74,6 +74,19 @@ fn apriltag_detector_servoes_to_the_goal_on_the_four_tag_scene() {
     assert!(e < 1.5, "final true error {e} px");
 }
 
+/// Bar on the final true error for the learned detector: 0.75 px per
+/// corner (RMS) at the network's 320×180 input, i.e. 3 px per corner at the
+/// loop's 1280×720, as the 8-coordinate norm the probe reports (×2).
+///
+/// Why not the classical detectors' 1.5: those measure corners sub-pixel in
+/// the full 1280×720 frame, so 1.5 (0.75 px per corner at 720p) is their
+/// accuracy. The CNN sees the frame downscaled 4× and its error on clean
+/// frames of the frozen test set is ~0.6–0.8 px per corner *at its input*
+/// (models/MODEL_CARD.md); where the loop settles is that error at one
+/// particular view, so a bar of 0.19 px at the input would judge luck at
+/// that view, not convergence.
+const ONNX_BAR_PX: f64 = 2.0 * 0.75 * (1280.0 / 320.0);
+
 #[test]
 fn shipped_onnx_model_servoes_to_the_goal() {
     // The product's own detector: models/keypoints-rt.onnx through ONNX
@@ -84,7 +97,7 @@ fn shipped_onnx_model_servoes_to_the_goal() {
     let (e0, e, loop_e) = run(&cfg);
     println!("onnx (shipped model): true error {e0:.2} px → {e:.3} px (loop's ‖e‖ {loop_e:.3} px)");
     assert!(e0 > 50.0, "starts far from the goal: {e0}");
-    assert!(e < 1.5, "final true error {e} px");
+    assert!(e < ONNX_BAR_PX, "final true error {e} px (bar {ONNX_BAR_PX} px)");
 }
 
 #[test]
