@@ -97,7 +97,10 @@ fn shipped_onnx_model_servoes_to_the_goal() {
     let (e0, e, loop_e) = run(&cfg);
     println!("onnx (shipped model): true error {e0:.2} px → {e:.3} px (loop's ‖e‖ {loop_e:.3} px)");
     assert!(e0 > 50.0, "starts far from the goal: {e0}");
-    assert!(e < ONNX_BAR_PX, "final true error {e} px (bar {ONNX_BAR_PX} px)");
+    assert!(
+        e < ONNX_BAR_PX,
+        "final true error {e} px (bar {ONNX_BAR_PX} px)"
+    );
 }
 
 #[test]
