@@ -1,24 +1,42 @@
 #!/usr/bin/env bash
 # Reproduces models/keypoints-rt.onnx from nothing but this repository:
-#   bash train/reproduce-rt.sh [WORKDIR]       (default /tmp/ibvsd-rt; ~1 h on 2 CPU cores)
-# Data: 2 x 3500 seeded renders (seeds 11, 12) in the `ibvsd dataset` format;
-# training: the rt model, STEPS optimiser steps (the shipped run stopped on a
-# wall-clock budget at that step count; the cosine schedule here follows steps);
-# export with the ibvsd metadata and the reference pair of tests/onnx_trained.rs;
-# evaluation on the held-out splits and on the frozen test set v1.
+#   bash train/reproduce-rt.sh [WORKDIR]       (default /tmp/ibvsd-rt; ~3-4 h on 2 CPU cores)
+# The shipped model was trained in four stages, each starting from the last
+# (the first three on wall-clock budgets; here each runs the step count the
+# shipped run reached, with the cosine schedule following steps, so the
+# result is close to, not bit-identical with, the shipped file):
+#   1. from scratch on g11, g12 (2 x 3500 seeded renders, default mix), lr 2e-3;
+#   2. exported without the ensemble, fine-tuned from that ONNX (BatchNorms
+#      folded and frozen from here on) on g11-g14, lr 5e-4;
+#   3. on g11-g14, lr 4e-4;
+#   4. on g11-g14 + h15 (3500 renders with --mix hard: distractors, low
+#      light, shadows and steep views weighted up), lr 3e-4; best validation
+#      checkpoint exported with the flip ensemble in the graph (--tta flip4).
+# Then evaluation on the held-out splits and on the frozen test set v1.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 W=${1:-/tmp/ibvsd-rt}
-STEPS=${STEPS:-11000}
+S1=${S1:-11000}
+S2=${S2:-7090}
+S3=${S3:-5800}
+S4=${S4:-12404}
+G="$W/g11,$W/g12,$W/g13,$W/g14"
 mkdir -p "$W"
-cargo build -q -p ibvs-sim --example train_dataset
-for s in 11 12; do
-    [ -f "$W/g$s/labels.csv" ] || ./target/debug/examples/train_dataset --count 3500 --seed $s --out "$W/g$s"
+cargo build -q --release -p ibvs-sim --example train_dataset
+GEN=./target/release/examples/train_dataset
+for s in 11 12 13 14; do
+    [ -f "$W/g$s/labels.csv" ] || $GEN --count 3500 --seed $s --out "$W/g$s"
 done
-[ -f "$W/v1/labels.csv" ] || ./target/debug/examples/train_dataset --testset sim/testsets/v1.json --out "$W/v1"
-python3 -m train fit --arch rt --data "$W/g11,$W/g12" --list splits/train.txt --steps "$STEPS" \
-    --batch 16 --lr 2e-3 --lr-schedule cosine --threads 1 --seed 1 --out "$W/run"
-python3 -m train export --run "$W/run" --out "$W/keypoints-rt.onnx" --reference "$W/keypoints-rt.reference" \
-    --reference-image "$W/v1/images/00000.png"
-python3 -m train eval --model "$W/keypoints-rt.onnx" --data "$W/g11,$W/g12" --list splits/test.txt
+[ -f "$W/h15/labels.csv" ] || $GEN --count 3500 --seed 15 --mix hard --out "$W/h15"
+[ -f "$W/v1/labels.csv" ] || $GEN --testset sim/testsets/v1.json --out "$W/v1"
+fit() { python3 -m train fit --arch rt --list splits/train.txt --batch 16 --lr-schedule cosine --threads 2 "$@"; }
+fit --data "$W/g11,$W/g12" --steps "$S1" --lr 2e-3 --seed 1 --out "$W/s1"
+python3 -m train export --run "$W/s1" --out "$W/s1.onnx" --tta none
+fit --data "$G" --steps "$S2" --lr 5e-4 --seed 2 --init "$W/s1.onnx" --out "$W/s2"
+fit --data "$G" --steps "$S3" --lr 4e-4 --seed 3 --init "$W/s2/best.pt" --out "$W/s3"
+fit --data "$G,$W/h15" --steps "$S4" --lr 3e-4 --seed 4 --init "$W/s3/last.pt" --out "$W/s4"
+python3 -m train export --run "$W/s4" --out "$W/keypoints-rt.onnx" --tta flip4 \
+    --reference "$W/keypoints-rt.reference" --reference-image "$W/v1/images/00000.png"
+python3 -m train eval --model "$W/keypoints-rt.onnx" --data "$G" --list splits/test.txt
+python3 -m train eval --model "$W/keypoints-rt.onnx" --data "$W/h15" --list splits/test.txt
 python3 -m train eval --model "$W/keypoints-rt.onnx" --data "$W/v1"
