@@ -1,4 +1,4 @@
-"""`python -m train {fit,export,eval,kfold,ablation,latency}` — see train/README.md."""
+"""`python -m train {fit,export,eval,kfold,ablation,latency,photos}` — see train/README.md."""
 
 from __future__ import annotations
 
@@ -70,7 +70,18 @@ def main(argv=None) -> int:
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--out", required=True)
 
+    p = sub.add_parser("photos", help="build a photo bank (square crops of real photographs) for train_dataset --photos")
+    p.add_argument("--out", required=True, help="bank folder")
+    p.add_argument("--source", action="append", help="folder of photographs (repeatable; default: scikit-image's samples and the installed wallpapers)")
+    p.add_argument("--crops", type=int, default=3, help="crops per photograph")
+    p.add_argument("--seed", type=int, default=0)
+
     a = ap.parse_args(argv)
+    if a.cmd == "photos":
+        from . import photos
+
+        print(json.dumps(photos.build(a.out, a.source, a.crops, a.seed), indent=2))
+        return 0
     import torch
 
     torch.set_num_threads(getattr(a, "threads", 2))

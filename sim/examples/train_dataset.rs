@@ -13,14 +13,25 @@
 //! ```text
 //! cargo run --release -p ibvs-sim --example train_dataset -- --count 20000 --seed 1 --out data/train
 //! cargo run --release -p ibvs-sim --example train_dataset -- --testset sim/testsets/v1.json --out data/v1
+//! cargo run --release -p ibvs-sim --example train_dataset -- --count 3500 --seed 16 --photos data/photos --out data/p16
 //! ```
+//!
+//! `--photos DIR` (a [`PhotoBank`] folder, e.g. written by
+//! `python -m train photos`) puts real photographs on tables and
+//! distractors ([`PhotoMix::default`] rates, drawn from each image's seed on
+//! a separate stream, so the rest of every scene is as without photos) and
+//! writes `photos.csv` (which photo each image used) and
+//! `photo_bank.txt` (the bank's file names) beside the labels.
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use ibvs_sim::render::testset::{self, MotionSpec, PoseSpec, TestImage};
-use ibvs_sim::render::{Intrinsics, RENDERER_VERSION, SceneParams, look_at_pose};
+use ibvs_sim::render::{
+    Distortion, Intrinsics, PhotoBank, PhotoMix, RENDERER_VERSION, Renderer, Scene, SceneParams,
+    look_at_pose,
+};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -37,6 +48,7 @@ struct Args {
     out: PathBuf,
     testset: Option<PathBuf>,
     mix: Mix,
+    photos: Option<PathBuf>,
 }
 
 /// How often each subset is drawn. `Default` is the mix the shipped model
@@ -71,6 +83,7 @@ fn parse_args() -> Result<Args> {
         out: PathBuf::new(),
         testset: None,
         mix: Mix::Default,
+        photos: None,
     };
     let mut it = std::env::args().skip(1);
     while let Some(k) = it.next() {
@@ -80,6 +93,7 @@ fn parse_args() -> Result<Args> {
             "--seed" => a.seed = v()?.parse().context("--seed")?,
             "--out" => a.out = PathBuf::from(v()?),
             "--testset" => a.testset = Some(PathBuf::from(v()?)),
+            "--photos" => a.photos = Some(PathBuf::from(v()?)),
             "--mix" => {
                 a.mix = match v()?.as_str() {
                     "default" => Mix::Default,
@@ -88,7 +102,7 @@ fn parse_args() -> Result<Args> {
                 }
             }
             _ => bail!(
-                "unknown argument {k} (--count N --seed S --out DIR [--mix default|hard] [--testset FILE])"
+                "unknown argument {k} (--count N --seed S --out DIR [--mix default|hard] [--photos DIR] [--testset FILE])"
             ),
         }
     }
@@ -185,7 +199,38 @@ fn draw(rng: &mut ChaCha8Rng, k: Intrinsics, id: usize, mix: Mix) -> TestImage {
     }
 }
 
-fn write_dataset(out: &Path, images: &[TestImage], split_seed: u64) -> Result<()> {
+/// Render `t`, with photos from `bank` when given; returns the ground truth
+/// and a `photos.csv` row (`table_photo,distractor_photos` with `;` between
+/// distractors' names, empty where none).
+fn render(
+    t: &TestImage,
+    bank: Option<&PhotoBank>,
+    buf: &mut [u8],
+) -> Result<(ibvs_sim::render::GroundTruth, String)> {
+    let Some(bank) = bank else {
+        return Ok((testset::render_test_image(t, buf)?, String::new()));
+    };
+    let k = t.intrinsics.unwrap_or_else(Intrinsics::zed_mini_320x180);
+    let mut p = t.scene_params();
+    p.add_photos(t.seed, &bank.names(), &PhotoMix::default());
+    let scene = Scene::with_photos(&p, Some(bank))?;
+    let mut r = Renderer::new(k, Distortion::default())?;
+    let gt = r.render(&scene, &t.pose(), &t.frame_options(), buf)?;
+    let table = p.table.photo.as_ref().map_or("", |r| r.name.as_str());
+    let dist: Vec<&str> = p
+        .distractors
+        .iter()
+        .filter_map(|d| d.photo.as_ref().map(|r| r.name.as_str()))
+        .collect();
+    Ok((gt, format!("{table},{}", dist.join(";"))))
+}
+
+fn write_dataset(
+    out: &Path,
+    images: &[TestImage],
+    split_seed: u64,
+    bank: Option<&PhotoBank>,
+) -> Result<()> {
     let img_dir = out.join("images");
     std::fs::create_dir_all(&img_dir).with_context(|| format!("{}", img_dir.display()))?;
     std::fs::create_dir_all(out.join("splits"))?;
@@ -193,12 +238,13 @@ fn write_dataset(out: &Path, images: &[TestImage], split_seed: u64) -> Result<()
     // `ibvsd dataset` columns; the pose is drawn directly (no joint angles:
     // q = 0), every image is its own trajectory, `condition` = subset.
     let mut frames = String::from("file,trajectory,q1,q2,q3,q4,scene_seed,source,condition\n");
+    let mut photos = String::from("file,table_photo,distractor_photos\n");
     let mut files = Vec::with_capacity(images.len());
     for (i, t) in images.iter().enumerate() {
         let k = t.intrinsics.unwrap_or_else(Intrinsics::zed_mini_320x180);
         let mut buf = vec![0u8; 3 * k.width as usize * k.height as usize];
-        let gt =
-            testset::render_test_image(t, &mut buf).with_context(|| format!("render {}", t.id))?;
+        let (gt, photo_row) =
+            render(t, bank, &mut buf).with_context(|| format!("render {}", t.id))?;
         let file = format!("images/{i:05}.png");
         image::save_buffer(
             out.join(&file),
@@ -219,6 +265,9 @@ fn write_dataset(out: &Path, images: &[TestImage], split_seed: u64) -> Result<()
             "{file},{i},0,0,0,0,{},sim-look-at,{}",
             t.seed, t.subset
         )?;
+        if bank.is_some() {
+            writeln!(photos, "{file},{photo_row}")?;
+        }
         files.push(file);
         if (i + 1) % 1000 == 0 {
             eprintln!("{} / {}", i + 1, images.len());
@@ -226,6 +275,11 @@ fn write_dataset(out: &Path, images: &[TestImage], split_seed: u64) -> Result<()
     }
     std::fs::write(out.join("labels.csv"), labels)?;
     std::fs::write(out.join("frames.csv"), frames)?;
+    if let Some(bank) = bank {
+        std::fs::write(out.join("photos.csv"), photos)?;
+        let names: String = bank.names().iter().map(|n| format!("{n}\n")).collect();
+        std::fs::write(out.join("photo_bank.txt"), names)?;
+    }
     // Every image is its own trajectory here, so a seeded shuffle is a valid split.
     let mut rng = ChaCha8Rng::seed_from_u64(split_seed ^ 0x5B11_7000);
     let mut order: Vec<usize> = (0..files.len()).collect();
@@ -264,7 +318,11 @@ fn main() -> Result<()> {
             (0..a.count).map(|i| draw(&mut rng, k, i, a.mix)).collect()
         }
     };
-    write_dataset(&a.out, &images, a.seed)?;
+    let bank = match &a.photos {
+        Some(d) => Some(PhotoBank::load(d)?),
+        None => None,
+    };
+    write_dataset(&a.out, &images, a.seed, bank.as_ref())?;
     eprintln!("wrote {} images to {}", images.len(), a.out.display());
     Ok(())
 }

@@ -19,6 +19,7 @@ fn plain_scene(yaw: f64) -> SceneParams {
         feature_scale: 0.05,
         angle: 0.0,
         roughness: 0.0,
+        photo: None,
     };
     p.lighting = Lighting {
         ambient: 0.6,
@@ -398,6 +399,7 @@ fn a_distractor_on_a_corner_makes_it_invisible() {
         color2: [0.6, 0.1, 0.1],
         pattern: Pattern::Solid,
         above_target: true,
+        photo: None,
     });
     let scene = Scene::new(&p).unwrap();
     let r = Renderer::new(Intrinsics::zed_mini_320x180(), Distortion::default()).unwrap();

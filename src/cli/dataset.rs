@@ -104,6 +104,11 @@ struct GenerateArgs {
     /// Worker threads; 0: one per core.
     #[arg(long, default_value_t = 0)]
     threads: usize,
+    /// Photo bank folder (PNG/JPEG photographs, e.g. from
+    /// `python -m train photos`): real photographs as table tops and on
+    /// distractors, for a detector that does not learn one renderer.
+    #[arg(long, value_name = "DIR")]
+    photos: Option<PathBuf>,
     /// Image source.
     #[arg(long, value_enum, default_value = "sim")]
     source: Source,
@@ -140,6 +145,7 @@ impl GenerateArgs {
             scene_every: self.scene_every,
             threads: self.threads,
             config_name,
+            photos: self.photos.clone(),
         };
         let bar = progress_bar(Some(self.count), self.quiet, "images");
         let summary = generate::generate(&config, &opts, &self.out, &|n| bar.inc(n))?;

@@ -48,8 +48,8 @@ use super::format::{
 use crate::config::{Config, to_isometry};
 use crate::kinematics::{Arm, JointLimits, OMX_JOINTS};
 use ibvs_sim::render::{
-    CameraModel, Distortion, FrameOptions, GroundTruth, Intrinsics, Motion, RENDERER_VERSION,
-    Ranges, Renderer, Scene, SceneParams, Shadow,
+    CameraModel, Distortion, FrameOptions, GroundTruth, Intrinsics, Motion, PhotoBank, PhotoMix,
+    RENDERER_VERSION, Ranges, Renderer, Scene, SceneParams, Shadow,
 };
 
 /// The scene conditions scenes are drawn from, with their weights.
@@ -128,6 +128,9 @@ pub struct GenerateOptions {
     pub threads: usize,
     /// Where the config came from (recorded in meta.json).
     pub config_name: String,
+    /// A photo bank folder (`ibvs_sim::render::PhotoBank`): real
+    /// photographs on tables and distractors at `PhotoMix::default` rates.
+    pub photos: Option<std::path::PathBuf>,
 }
 
 impl Default for GenerateOptions {
@@ -141,6 +144,7 @@ impl Default for GenerateOptions {
             scene_every: 5,
             threads: 0,
             config_name: crate::config::EMBEDDED_SIM_NAME.into(),
+            photos: None,
         }
     }
 }
@@ -205,6 +209,8 @@ pub struct Generator {
     model: CameraModel,
     min_height: f64,
     opts: GenerateOptions,
+    /// Loaded from `opts.photos`; shared by the worker threads.
+    photos: Option<std::sync::Arc<PhotoBank>>,
 }
 
 /// Lens distortion of the config as the renderer's (k1, k2, p1, p2, k3).
@@ -287,7 +293,17 @@ impl Generator {
         // Validate the camera once here (the workers' renderers are then
         // known to build).
         Renderer::new(intrinsics, model.distortion)?;
+        let photos = match &opts.photos {
+            None => None,
+            Some(dir) => Some(std::sync::Arc::new(PhotoBank::load(dir).map_err(|e| {
+                DatasetError::Argument {
+                    arg: "--photos",
+                    reason: e.to_string(),
+                }
+            })?)),
+        };
         Ok(Self {
+            photos,
             arm: config.arm()?,
             limits: config.joint_limits()?,
             model,
@@ -524,6 +540,9 @@ impl Generator {
         if rng.random_bool(JPEG_PROBABILITY) {
             scene.sensor.jpeg_quality = Some(rng.random_range(55..=95));
         }
+        if let Some(bank) = &self.photos {
+            scene.add_photos(seed, &bank.names(), &PhotoMix::default());
+        }
         ScenePlan {
             params: scene,
             condition,
@@ -642,7 +661,8 @@ pub fn generate(
                         let plan = generator.plan(t);
                         // Frames of one scene are consecutive: compile each once.
                         for (si, sp) in plan.scenes.iter().enumerate() {
-                            let scene = Scene::new(&sp.params)?;
+                            let scene =
+                                Scene::with_photos(&sp.params, generator.photos.as_deref())?;
                             for frame in plan.frames.iter().filter(|f| f.scene == si) {
                                 let gt =
                                     generator.render(&mut renderer, &scene, frame, &mut rgb)?;
@@ -714,6 +734,8 @@ pub fn generate(
             "blur_probability": BLUR_PROBABILITY,
             "jpeg_probability": JPEG_PROBABILITY,
             "step_sigma_rad": STEP_SIGMA,
+            "photo_bank": generator.photos.as_ref().map(|b| b.names()),
+            "photo_mix": generator.photos.as_ref().map(|_| PhotoMix::default()),
         }),
         augmented: None,
     };

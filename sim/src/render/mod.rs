@@ -20,6 +20,7 @@ mod apriltag;
 mod board;
 mod camera_model;
 mod jpeg;
+mod photo;
 mod raster;
 mod scene;
 #[cfg(target_arch = "x86_64")]
@@ -31,10 +32,11 @@ mod truth;
 pub use apriltag::{TAG36H11_CODES, tag36h11_pattern};
 pub use board::{BoardImage, BoardLook, Checkerboard};
 pub use camera_model::{CameraModel, Distortion, Intrinsics};
+pub use photo::{PHOTO_SIDE, PhotoBank, PhotoError};
 pub use raster::{FrameOptions, Motion, Renderer, Scene};
 pub use scene::{
-    AprilTagParams, BagParams, Distractor, DistractorShape, Lighting, Pattern, Ranges, SceneParams,
-    Sensor, Shadow, TableKind, TableParams, TagParams, Target,
+    AprilTagParams, BagParams, Distractor, DistractorShape, Lighting, Pattern, PhotoMix, PhotoRef,
+    Ranges, SceneParams, Sensor, Shadow, TableKind, TableParams, TagParams, Target,
 };
 pub use truth::{GroundTruth, corner_order};
 
@@ -63,6 +65,16 @@ pub enum RenderError {
         field: &'static str,
         /// Its value.
         value: f64,
+    },
+    /// The scene names a photo the bank does not hold (or no bank was given).
+    #[error("scene {field} names photo {name:?}, which the photo bank does not hold{hint}")]
+    MissingPhoto {
+        /// Which parameter (`table.photo`, `distractors[i].photo`).
+        field: String,
+        /// The photo's file name.
+        name: String,
+        /// " (no photo bank given)" or "".
+        hint: &'static str,
     },
 }
 

@@ -15,11 +15,14 @@
 //! for operation, so images do not depend on the CPU; everything else
 //! takes the scalar path.
 
+use std::sync::Arc;
+
 use nalgebra::{Isometry3, Vector3};
 
 use super::apriltag::tag36h11_pattern;
 use super::camera_model::{CameraModel, Intrinsics};
-use super::scene::{DistractorShape, Pattern, SceneParams, TableKind, Target};
+use super::photo::PhotoBank;
+use super::scene::{DistractorShape, Pattern, PhotoRef, SceneParams, TableKind, Target};
 use super::texture::{Texture, fbm, fbm_p, hash64, value_noise, value_noise_p};
 use super::truth::{self, GroundTruth};
 use super::{Distortion, RenderError};
@@ -165,9 +168,28 @@ struct Obj {
     color2: [f32; 3],
     pattern: Pattern,
     seed: u64,
+    /// A photo printed over the whole object (replaces `pattern`).
+    photo: Option<ObjPhoto>,
+}
+
+/// A distractor's photo and its albedo scale.
+#[derive(Debug, Clone)]
+struct ObjPhoto {
+    tex: Arc<Texture>,
+    tint: [f32; 3],
 }
 
 impl Obj {
+    /// Half extents of the shape's bounding rectangle in its own frame
+    /// (the rectangle a photo is stretched over).
+    fn half_extent(&self) -> [f32; 2] {
+        match self.shape {
+            Shape::RoundRect { hx, hy, .. } => [hx, hy],
+            Shape::Disc { r } => [r, r],
+            Shape::Capsule { h, r } => [h + r, r],
+        }
+    }
+
     #[inline]
     fn sd(&self, lx: f32, ly: f32) -> f32 {
         match self.shape {
@@ -182,9 +204,17 @@ impl Obj {
 
     fn albedo(&self, lx: f32, ly: f32, detail: &Texture) -> [f32; 3] {
         let n = detail.sample_wrap_n::<1>(lx * 4000.0 + 31.0, ly * 4000.0 + 17.0)[0];
-        let base = match self.pattern {
-            Pattern::Solid => self.color,
-            Pattern::Stripes => {
+        let base = match (&self.photo, self.pattern) {
+            (Some(p), _) => {
+                let [hx, hy] = self.half_extent();
+                let t = p.tex.sample_clamp(
+                    (lx / hx * 0.5 + 0.5) * p.tex.w as f32,
+                    (0.5 - ly / hy * 0.5) * p.tex.h as f32,
+                );
+                [t[0] * p.tint[0], t[1] * p.tint[1], t[2] * p.tint[2]]
+            }
+            (None, Pattern::Solid) => self.color,
+            (None, Pattern::Stripes) => {
                 let s = (lx / 0.004).rem_euclid(2.0);
                 mix(
                     self.color,
@@ -192,7 +222,7 @@ impl Obj {
                     smoothstep(0.9, 1.1, s) - smoothstep(1.9, 2.0, s),
                 )
             }
-            Pattern::Print => {
+            (None, Pattern::Print) => {
                 let row = (ly / 0.0035).floor();
                 let fr = ly / 0.0035 - row;
                 let word = value_noise(lx / 0.004, row * 3.1, self.seed);
@@ -556,10 +586,45 @@ fn bag_texture(p: &super::scene::BagParams, seed: u64) -> (Texture, f32) {
 }
 
 impl Scene {
-    /// Compile `params` (generates textures).
+    /// Compile `params` (generates textures). A scene that names photos
+    /// needs [`Scene::with_photos`].
     pub fn new(params: &SceneParams) -> Result<Self, RenderError> {
+        Self::with_photos(params, None)
+    }
+
+    /// Compile `params`, taking the photos it names from `photos`.
+    pub fn with_photos(
+        params: &SceneParams,
+        photos: Option<&PhotoBank>,
+    ) -> Result<Self, RenderError> {
         let bad = |field: &'static str, value: f64| RenderError::InvalidScene { field, value };
-        let (table0, table_texel_per_m) = table_texture(params);
+        let photo = |field: String, r: &PhotoRef| -> Result<Arc<Texture>, RenderError> {
+            photos
+                .and_then(|b| b.get(&r.name))
+                .cloned()
+                .ok_or_else(|| RenderError::MissingPhoto {
+                    field,
+                    name: r.name.clone(),
+                    hint: if photos.is_none() {
+                        " (no photo bank given)"
+                    } else {
+                        ""
+                    },
+                })
+        };
+        let (table0, table_texel_per_m) = match &params.table.photo {
+            None => table_texture(params),
+            Some(r) => {
+                if !(r.size_m > 0.01 && r.size_m < 100.0) {
+                    return Err(bad("table.photo.size_m", r.size_m));
+                }
+                let t = photo("table.photo".into(), r)?;
+                (
+                    super::photo::table_texture(&t, r.tint),
+                    t.w as f32 / r.size_m as f32,
+                )
+            }
+        };
         let table1 = table0.half();
         let table2 = table1.half();
         let table = vec![table0, table1, table2];
@@ -614,6 +679,7 @@ impl Scene {
                         color2: t.ink,
                         pattern: Pattern::Print,
                         seed: seed ^ 0x7A6,
+                        photo: None,
                     };
                     string_bbox = string_bbox.union(obj.bbox);
                     tag = Some((obj, t.ink));
@@ -696,6 +762,13 @@ impl Scene {
                     (half_length + radius) as f32,
                 ),
             };
+            let photo = match &d.photo {
+                None => None,
+                Some(r) => Some(ObjPhoto {
+                    tex: photo(format!("distractors[{i}].photo"), r)?,
+                    tint: r.tint,
+                }),
+            };
             let obj = Obj {
                 frame: Local::new(d.center, d.yaw),
                 shape,
@@ -704,6 +777,7 @@ impl Scene {
                 color2: d.color2,
                 pattern: d.pattern,
                 seed: hash64(seed ^ i as u64),
+                photo,
             };
             if d.above_target {
                 above.push(obj)

@@ -38,6 +38,22 @@ pub struct TableParams {
     pub angle: f64,
     /// Strength of the fine noise, 0–1.
     pub roughness: f32,
+    /// A photograph as the table top instead of the procedural material
+    /// (`kind` and the colours are then unused). Needs a
+    /// [`super::PhotoBank`] holding it (`Scene::with_photos`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub photo: Option<PhotoRef>,
+}
+
+/// A photograph of a [`super::PhotoBank`] used as a surface texture.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PhotoRef {
+    /// File name in the bank.
+    pub name: String,
+    /// Size of the (square) photo on the table, metres.
+    pub size_m: f64,
+    /// Per-channel albedo scale (exposure and tint of the print or surface).
+    pub tint: [f32; 3],
 }
 
 /// The tea bag (a paper pillow with a sealed border, string and tag).
@@ -220,6 +236,38 @@ pub struct Distractor {
     pub pattern: Pattern,
     /// Lies on top of the target (can occlude corners) or under it.
     pub above_target: bool,
+    /// A photograph printed over the whole object (a magazine, a photo
+    /// print, a phone screen) instead of `pattern`; `size_m` is unused (the
+    /// photo spans the object).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub photo: Option<PhotoRef>,
+}
+
+/// How often [`SceneParams::add_photos`] uses photographs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PhotoMix {
+    /// Probability that the table top is a photo.
+    pub table: f64,
+    /// Probability that each distractor is printed with a photo.
+    pub distractor: f64,
+    /// Most extra photo prints laid around the target (uniform 0..=extra).
+    pub extra: u32,
+    /// Probability that an extra print lies over the target's level (it can
+    /// then cover a corner).
+    pub extra_above: f64,
+}
+
+impl Default for PhotoMix {
+    /// Half the tables, half the distractors, up to two prints, a fifth of
+    /// them able to cover the target.
+    fn default() -> Self {
+        Self {
+            table: 0.5,
+            distractor: 0.5,
+            extra: 2,
+            extra_above: 0.2,
+        }
+    }
 }
 
 /// Sensor noise (linear units, 1 = full scale).
@@ -441,6 +489,7 @@ fn table_params(rng: &mut ChaCha8Rng, kinds: &[TableKind]) -> TableParams {
         feature_scale: scale,
         angle,
         roughness: rough,
+        photo: None,
     }
 }
 
@@ -472,6 +521,7 @@ fn distractor(rng: &mut ChaCha8Rng, bag_center: [f64; 2]) -> Distractor {
         color2: object_color(rng),
         pattern: patterns[rng.random_range(0..3)],
         above_target: rng.random_bool(0.3),
+        photo: None,
     }
 }
 
@@ -488,6 +538,7 @@ impl SceneParams {
             feature_scale: 0.007,
             angle: 0.3,
             roughness: 0.4,
+            photo: None,
         };
         p.lighting = Lighting {
             ambient: 0.5,
@@ -603,6 +654,64 @@ impl SceneParams {
             shadow,
             distractors,
             sensor,
+        }
+    }
+
+    /// Put photographs from a bank (`names`, sorted as
+    /// [`super::PhotoBank::names`] gives them) into this scene, drawn from
+    /// `seed` with its own random stream (so the scene drawn by
+    /// [`SceneParams::random`] is otherwise unchanged): with probability
+    /// `mix.table` the table top becomes a photo; each distractor is
+    /// printed with one with probability `mix.distractor`; and up to
+    /// `mix.extra` more photo prints are laid around the target. Without
+    /// names, nothing changes.
+    pub fn add_photos(&mut self, seed: u64, names: &[&str], mix: &PhotoMix) {
+        if names.is_empty() {
+            return;
+        }
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x9407_0B4A_2C11_D00D);
+        let pick = |rng: &mut ChaCha8Rng, size_m: f64| {
+            // Exposure and a mild tint: the same photo printed, lit or
+            // screened differently.
+            let g = rng.random_range(0.35..1.0_f32);
+            PhotoRef {
+                name: names[rng.random_range(0..names.len())].to_owned(),
+                size_m,
+                tint: std::array::from_fn(|_| g * rng.random_range(0.85..1.15_f32)),
+            }
+        };
+        if rng.random_bool(mix.table) {
+            let size = rng.random_range(0.2..0.9);
+            self.table.photo = Some(pick(&mut rng, size));
+        }
+        for d in &mut self.distractors {
+            if rng.random_bool(mix.distractor) {
+                d.photo = Some(pick(&mut rng, 0.0));
+            }
+        }
+        let Some(center) = self.bag().map(|b| b.center) else {
+            return;
+        };
+        for _ in 0..rng.random_range(0..=mix.extra) {
+            let half: [f64; 2] = [rng.random_range(0.02..0.09), rng.random_range(0.015..0.07)];
+            // Outside the bag's circumcircle by its half-diagonal at least:
+            // prints lie beside the bag, or partly over it when above.
+            let dist = rng.random_range(0.045..0.16) + 0.5 * half[0].min(half[1]);
+            let ang = rng.random_range(0.0..std::f64::consts::TAU);
+            let photo = pick(&mut rng, 0.0);
+            self.distractors.push(Distractor {
+                shape: DistractorShape::Rect {
+                    half,
+                    radius: rng.random_range(0.0..0.004),
+                },
+                center: [center[0] + dist * ang.cos(), center[1] + dist * ang.sin()],
+                yaw: rng.random_range(0.0..std::f64::consts::TAU),
+                color: [0.5; 3],
+                color2: [0.5; 3],
+                pattern: Pattern::Solid,
+                above_target: rng.random_bool(mix.extra_above),
+                photo: Some(photo),
+            });
         }
     }
 
