@@ -10,9 +10,11 @@ wallpapers of Debian's `plasma-workspace-wallpapers`, `ukui-wallpapers` and
 `lomiri-wallpapers`. Any folder of the user's own photographs (shots of the
 real bench and table are best) can be added with `--source`.
 
-Each photo gives `--crops` seeded square crops at random scales, written as
-512x512 PNGs named after the source, so the bank (and every dataset that
-names its files) is reproducible from the same sources and seed.
+Each photo gives `--crops` square crops at random scales, seeded by the
+seed and the file's content, written as 512x512 PNGs named
+`STEM-HASH-K.png` (HASH: the first 6 hex digits of the file's SHA-1), so the
+bank (and every dataset that names its files) is reproducible from the same
+photographs and seed, wherever they are installed.
 """
 
 from __future__ import annotations
@@ -75,13 +77,17 @@ def build(out: str, sources: list[str] | None = None, crops: int = 3, seed: int 
     if not photos:
         raise SystemExit(f"no photographs found under {sources}: install scikit-image or the wallpaper packages, or pass --source DIR")
     os.makedirs(out, exist_ok=True)
-    rng = random.Random(seed)
     written = []
     for p in photos:
+        with open(p, "rb") as f:
+            digest = hashlib.sha1(f.read()).hexdigest()
+        # Named and cropped by content, not by path or listing order: the
+        # same photographs give the same bank wherever they are installed.
+        tag = digest[:6]
+        rng = random.Random(f"{seed}-{digest}")
         with Image.open(p) as im:
             img = im.convert("RGB")
         w, h = img.size
-        tag = hashlib.sha1(p.encode()).hexdigest()[:6]
         stem = os.path.splitext(os.path.basename(p))[0]
         if "contents" in p.split(os.sep):
             stem = p.split(os.sep)[-4]
