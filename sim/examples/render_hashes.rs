@@ -15,19 +15,11 @@
 use std::path::Path;
 
 use ibvs_sim::render::testset;
-use ibvs_sim::render::{
-    Distortion, FrameOptions, Intrinsics, Motion, Ranges, Renderer, Scene, SceneParams,
-    look_at_pose,
-};
+use ibvs_sim::render::{Intrinsics, Ranges, Renderer, Scene};
 
-fn fnv(bytes: &[u8]) -> u64 {
-    let mut h = 0xcbf2_9ce4_8422_2325u64;
-    for &b in bytes {
-        h ^= u64::from(b);
-        h = h.wrapping_mul(0x0100_0000_01b3);
-    }
-    h
-}
+#[path = "../tests/support/frames.rs"]
+mod frames;
+use frames::fnv;
 
 fn main() {
     let quick = std::env::args().any(|a| a == "--quick");
@@ -60,13 +52,6 @@ fn main() {
         ("720p", Intrinsics::zed_mini_720p()),
         ("odd", odd),
     ];
-    let dist = Distortion {
-        k1: -0.08,
-        k2: 0.02,
-        p1: 0.001,
-        p2: -0.0007,
-        ..Distortion::default()
-    };
     let ranges = [
         ("default", Ranges::default()),
         ("clean", Ranges::clean()),
@@ -83,15 +68,7 @@ fn main() {
                     if k.width > 1000 && !simd && threads == 3 {
                         continue;
                     }
-                    let mut r = Renderer::new(
-                        k,
-                        if distorted {
-                            dist
-                        } else {
-                            Distortion::default()
-                        },
-                    )
-                    .expect("renderer");
+                    let mut r = Renderer::new(k, frames::distortion(distorted)).expect("renderer");
                     r.set_threads(threads);
                     r.set_simd(simd);
                     renderers.push((format!("t{threads}_simd{}", u8::from(simd)), r));
@@ -100,44 +77,13 @@ fn main() {
             let mut buf = vec![0u8; 3 * k.width as usize * k.height as usize];
             for (rname, ranges) in &ranges {
                 for seed in 0..seeds {
-                    let mut p = SceneParams::random(seed * 7 + 1, ranges);
-                    let tags = seed % 4 == 3;
-                    if tags {
-                        p = p.with_apriltags(0.06, 0.024);
-                    }
-                    let jpeg = seed % 3 == 1;
-                    if jpeg {
-                        p.sensor.jpeg_quality = Some(40 + 7 * seed as u8);
-                    }
-                    let center = match p.bag() {
-                        Some(b) => b.center,
-                        None => [0.27, 0.0],
-                    };
+                    let p = frames::scene(ranges, seed);
+                    let (tags, jpeg) = (frames::has_tags(seed), frames::has_jpeg(seed));
                     let scene = Scene::new(&p).expect("scene");
-                    let s = seed as f64;
-                    let poses = [
-                        look_at_pose([center[0], center[1], 0.0], 0.22, 0.2, 3.1, 0.1),
-                        look_at_pose(
-                            [center[0] + 0.01, center[1] - 0.005, 0.0],
-                            0.12 + 0.03 * s,
-                            0.1 * s,
-                            0.7 * s,
-                            -0.3 + 0.1 * s,
-                        ),
-                        // Steep: part of the image above the horizon.
-                        look_at_pose([center[0], center[1], 0.0], 0.3, 1.45, 2.0 + s, 0.2),
-                        // Close up (grain, supersampled bag edges).
-                        look_at_pose([center[0], center[1] + 0.02, 0.0], 0.07, 0.3, s, 0.0),
-                    ];
-                    for (pi, pose) in poses.iter().enumerate() {
-                        let motion = (pi + seed as usize).is_multiple_of(3);
-                        let opts = FrameOptions {
-                            frame_index: seed * 13 + pi as u64,
-                            motion: motion.then_some(Motion {
-                                twist: [0.05, -0.02, 0.01, 0.3, -0.2, 0.5],
-                                exposure_s: 0.02,
-                            }),
-                        };
+                    for pi in 0..frames::POSES {
+                        let pose = frames::pose(&p, seed, pi);
+                        let motion = frames::has_motion(seed, pi);
+                        let opts = frames::options(seed, pi);
                         for (name, r) in renderers.iter_mut() {
                             // The scalar and 3-thread runs on a subset only (time).
                             if (name.ends_with("simd0") || name.starts_with("t3"))
@@ -145,7 +91,7 @@ fn main() {
                             {
                                 continue;
                             }
-                            r.render(&scene, pose, &opts, &mut buf).expect("render");
+                            r.render(&scene, &pose, &opts, &mut buf).expect("render");
                             line(
                                 format!(
                                     "{sname} dist{} {rname} seed{seed} tags{} jpeg{} pose{pi} \

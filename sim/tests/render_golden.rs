@@ -6,21 +6,12 @@
 //! must bump `RENDERER_VERSION` (and re-record these). The example
 //! `render_hashes` checks a much larger matrix the same way.
 
-use ibvs_sim::render::{
-    Distortion, FrameOptions, Intrinsics, Motion, RENDERER_VERSION, Ranges, Renderer, Scene,
-    SceneParams, look_at_pose,
-};
+use ibvs_sim::render::{Intrinsics, RENDERER_VERSION, Ranges, Renderer, Scene};
 
-fn fnv(bytes: &[u8]) -> u64 {
-    let mut h = 0xcbf2_9ce4_8422_2325u64;
-    for &b in bytes {
-        h ^= u64::from(b);
-        h = h.wrapping_mul(0x0100_0000_01b3);
-    }
-    h
-}
+#[path = "support/frames.rs"]
+mod frames;
 
-/// One frame as `examples/render_hashes.rs` builds it (same parameters).
+/// One frame of `examples/render_hashes.rs`'s matrix at 320 × 180.
 fn frame(
     ranges: &Ranges,
     seed: u64,
@@ -30,53 +21,20 @@ fn frame(
     simd: bool,
 ) -> u64 {
     let k = Intrinsics::zed_mini_320x180();
-    let dist = if distorted {
-        Distortion {
-            k1: -0.08,
-            k2: 0.02,
-            p1: 0.001,
-            p2: -0.0007,
-            ..Distortion::default()
-        }
-    } else {
-        Distortion::default()
-    };
-    let mut p = SceneParams::random(seed * 7 + 1, ranges);
-    if seed % 4 == 3 {
-        p = p.with_apriltags(0.06, 0.024);
-    }
-    if seed % 3 == 1 {
-        p.sensor.jpeg_quality = Some(40 + 7 * seed as u8);
-    }
-    let center = p.bag().map_or([0.27, 0.0], |b| b.center);
+    let p = frames::scene(ranges, seed);
     let scene = Scene::new(&p).expect("scene");
-    let s = seed as f64;
-    let pose = match pi {
-        0 => look_at_pose([center[0], center[1], 0.0], 0.22, 0.2, 3.1, 0.1),
-        1 => look_at_pose(
-            [center[0] + 0.01, center[1] - 0.005, 0.0],
-            0.12 + 0.03 * s,
-            0.1 * s,
-            0.7 * s,
-            -0.3 + 0.1 * s,
-        ),
-        2 => look_at_pose([center[0], center[1], 0.0], 0.3, 1.45, 2.0 + s, 0.2),
-        _ => look_at_pose([center[0], center[1] + 0.02, 0.0], 0.07, 0.3, s, 0.0),
-    };
-    let motion = (pi + seed as usize).is_multiple_of(3);
-    let opts = FrameOptions {
-        frame_index: seed * 13 + pi as u64,
-        motion: motion.then_some(Motion {
-            twist: [0.05, -0.02, 0.01, 0.3, -0.2, 0.5],
-            exposure_s: 0.02,
-        }),
-    };
-    let mut r = Renderer::new(k, dist).expect("renderer");
+    let mut r = Renderer::new(k, frames::distortion(distorted)).expect("renderer");
     r.set_threads(threads);
     r.set_simd(simd);
     let mut buf = vec![0u8; 3 * k.width as usize * k.height as usize];
-    r.render(&scene, &pose, &opts, &mut buf).expect("render");
-    fnv(&buf)
+    r.render(
+        &scene,
+        &frames::pose(&p, seed, pi),
+        &frames::options(seed, pi),
+        &mut buf,
+    )
+    .expect("render");
+    frames::fnv(&buf)
 }
 
 #[test]
