@@ -13,7 +13,9 @@
 //! bag. Those spans (most of a frame) and the sensor stage run in AVX2
 //! kernels ([`super::simd`]) that repeat the scalar arithmetic operation
 //! for operation, so images do not depend on the CPU; everything else
-//! takes the scalar path.
+//! takes the scalar path. Runs of table-only spans, tested lane by lane
+//! against the union of the shapes' boxes, go through one fused kernel
+//! call per run ([`super::simd::table_run`]).
 
 use nalgebra::{Isometry3, Vector3};
 
@@ -147,7 +149,7 @@ fn scale3(a: [f32; 3], s: f32) -> [f32; 3] {
 // ----------------------------------------------------------------- objects
 
 /// How far (m) the soft contact shadow of a flat object reaches on the table.
-const AO_REACH: f32 = 0.005;
+pub(super) const AO_REACH: f32 = 0.005;
 
 #[derive(Debug, Clone, Copy)]
 enum Shape {
@@ -291,6 +293,9 @@ pub(super) struct TableView<'a> {
     pub(super) shadow: Option<&'a ShadowGeom>,
     /// The scene's table and lighting constants as eight-lane splats.
     pub(super) splat: TableSplat,
+    /// [`Scene::shapes_bbox`]: a point outside it, widened by its own
+    /// footprint plus [`AO_REACH`], sees only the table.
+    pub(super) shapes_bbox: Bbox,
 }
 
 /// A [`TableView`]'s per-frame constants, each repeated in eight lanes,
@@ -1003,6 +1008,7 @@ impl Scene {
             detail: &self.detail,
             detail_r: &self.detail_r,
             shadow: self.shadow.as_ref(),
+            shapes_bbox: self.shapes_bbox,
             splat: TableSplat {
                 ks: std::array::from_fn(|level| [self.table_texel_per_m / (1 << level) as f32; 8]),
                 table_m: std::array::from_fn(|level| tex_masks(&self.table[level])),
@@ -1632,7 +1638,30 @@ fn render_pass_impl<const AVX2: bool>(
         pix,
     };
     for j in rows {
-        for i0 in (0..w).step_by(SPAN) {
+        let mut next = 0;
+        while next < w {
+            let i0 = next;
+            next += SPAN;
+            // A run of spans far from every shape: the fused table kernel.
+            #[cfg(target_arch = "x86_64")]
+            if AVX2 && cz > 0.0 && i0 + SPAN <= w {
+                let b = j * w;
+                // SAFETY: AVX2 is true only in the copy of this loop that
+                // `render_pass` runs after detecting AVX2; cz > 0.
+                let done = unsafe {
+                    super::simd::table_run(
+                        &view,
+                        &hit_pose,
+                        &rx[b + i0..b + w],
+                        &ry[b + i0..b + w],
+                        &mut row[i0..w],
+                    )
+                };
+                if done > 0 {
+                    next = i0 + done;
+                    continue;
+                }
+            }
             let n = SPAN.min(w - i0);
             let mut area = Bbox {
                 x0: f32::INFINITY,

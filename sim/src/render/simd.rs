@@ -13,7 +13,7 @@
 
 use std::arch::x86_64::*;
 
-use super::raster::{Finish, TableView};
+use super::raster::{AO_REACH, Finish, TableView};
 use super::texture::Texture;
 
 /// Eight lanes of a precomputed splat (a load the compiler can fold into
@@ -156,10 +156,13 @@ fn clamp01(x: __m256) -> __m256 {
 }
 
 /// Table albedo at eight table points, as `Scene::table_albedo`; `None`
-/// where the group needs the scalar path.
+/// where the group needs the scalar path. `SITE` only makes each caller
+/// its own copy, which LLVM then inlines (a single call site), keeping
+/// the per-frame constants of a caller's loop in registers
+/// (`#[inline(always)]` is not allowed with `#[target_feature]`).
 #[inline]
 #[target_feature(enable = "avx2")]
-unsafe fn table_albedo8(
+unsafe fn table_albedo8<const SITE: u8>(
     t: &TableView<'_>,
     x: __m256,
     y: __m256,
@@ -412,7 +415,7 @@ pub(crate) unsafe fn table8(
         let x = _mm256_loadu_ps(xs.as_ptr());
         let y = _mm256_loadu_ps(ys.as_ptr());
         let fp = _mm256_loadu_ps(fps.as_ptr());
-        let Some(alb) = table_albedo8(t, x, y, fp) else {
+        let Some(alb) = table_albedo8::<0>(t, x, y, fp) else {
             return false;
         };
         store_lit(t, alb, light8(t, x, y), out);
@@ -541,7 +544,7 @@ pub(crate) unsafe fn bag8(
                 return false;
             }
         };
-        let Some(tab) = table_albedo8(t, x, y, fp) else {
+        let Some(tab) = table_albedo8::<1>(t, x, y, fp) else {
             return false;
         };
         let one = _mm256_set1_ps(1.0);
@@ -806,30 +809,7 @@ pub(crate) unsafe fn hit8(
     unsafe {
         let x = _mm256_loadu_ps(rx.as_ptr());
         let y = _mm256_loadu_ps(ry.as_ptr());
-        let m = |r: usize| {
-            _mm256_add_ps(
-                _mm256_add_ps(
-                    _mm256_mul_ps(_mm256_set1_ps(p.rm[r][0]), x),
-                    _mm256_mul_ps(_mm256_set1_ps(p.rm[r][1]), y),
-                ),
-                _mm256_set1_ps(p.rm[r][2]),
-            )
-        };
-        let (dx, dy, dz) = (m(0), m(1), m(2));
-        // The scalar test is `dz >= -1e-6` → miss; NaN counts as a hit there.
-        let hitm = _mm256_cmp_ps(dz, _mm256_set1_ps(-1e-6), _CMP_NGE_UQ);
-        let s = _mm256_div_ps(_mm256_set1_ps(-p.c[2]), dz);
-        let hx = _mm256_add_ps(_mm256_set1_ps(p.c[0]), _mm256_mul_ps(s, dx));
-        let hy = _mm256_add_ps(_mm256_set1_ps(p.c[1]), _mm256_mul_ps(s, dy));
-        let len2 = _mm256_add_ps(
-            _mm256_add_ps(_mm256_mul_ps(x, x), _mm256_mul_ps(y, y)),
-            _mm256_set1_ps(1.0),
-        );
-        let neg_dz = _mm256_xor_ps(dz, _mm256_set1_ps(-0.0));
-        let fp = _mm256_div_ps(
-            _mm256_mul_ps(_mm256_mul_ps(s, _mm256_set1_ps(p.pix)), len2),
-            neg_dz,
-        );
+        let (hitm, hx, hy, fp) = hit_lanes(p, x, y);
         let nan = _mm256_set1_ps(f32::NAN);
         _mm256_storeu_ps(xs.as_mut_ptr(), _mm256_blendv_ps(nan, hx, hitm));
         _mm256_storeu_ps(ys.as_mut_ptr(), _mm256_blendv_ps(nan, hy, hitm));
@@ -858,6 +838,105 @@ pub(crate) unsafe fn hit8(
             hmax(hi_f),
         )
     }
+}
+
+/// The table hits of eight rays (x, y, 1), as the scalar `hit` closure:
+/// the mask of lanes that hit, their table points and footprints (those
+/// lanes only are meaningful).
+#[inline]
+#[target_feature(enable = "avx2")]
+fn hit_lanes(p: &HitPose, x: __m256, y: __m256) -> (__m256, __m256, __m256, __m256) {
+    let m = |r: usize| {
+        _mm256_add_ps(
+            _mm256_add_ps(
+                _mm256_mul_ps(_mm256_set1_ps(p.rm[r][0]), x),
+                _mm256_mul_ps(_mm256_set1_ps(p.rm[r][1]), y),
+            ),
+            _mm256_set1_ps(p.rm[r][2]),
+        )
+    };
+    let (dx, dy, dz) = (m(0), m(1), m(2));
+    // The scalar test is `dz >= -1e-6` → miss; NaN counts as a hit there.
+    let hitm = _mm256_cmp_ps(dz, _mm256_set1_ps(-1e-6), _CMP_NGE_UQ);
+    let s = _mm256_div_ps(_mm256_set1_ps(-p.c[2]), dz);
+    let hx = _mm256_add_ps(_mm256_set1_ps(p.c[0]), _mm256_mul_ps(s, dx));
+    let hy = _mm256_add_ps(_mm256_set1_ps(p.c[1]), _mm256_mul_ps(s, dy));
+    let len2 = _mm256_add_ps(
+        _mm256_add_ps(_mm256_mul_ps(x, x), _mm256_mul_ps(y, y)),
+        _mm256_set1_ps(1.0),
+    );
+    let neg_dz = _mm256_xor_ps(dz, _mm256_set1_ps(-0.0));
+    let fp = _mm256_div_ps(
+        _mm256_mul_ps(_mm256_mul_ps(s, _mm256_set1_ps(p.pix)), len2),
+        neg_dz,
+    );
+    (hitm, hx, hy, fp)
+}
+
+/// The table-only path for a run of whole groups of eight pixels at the
+/// start of `row` (rays `rx`, `ry`, as many as `row`): hits as [`hit8`],
+/// then [`table8`] while every lane of a group hits the table and lies
+/// outside the scene's shapes box widened by its own footprint plus the
+/// contact-shadow reach. Such a point is outside every shape's box as
+/// `Scene::albedo` tests it (float subtraction rounds monotonically), so
+/// `Scene::sample` there is exactly the table's colour with no edge near:
+/// the pixels equal the scalar path's. Stops at the first group that does
+/// not qualify (or needs the scalar table code) and returns how many
+/// pixels it wrote, a multiple of 8; the caller renders the rest.
+///
+/// One call per run keeps the constants in registers and skips the
+/// per-span bounding box reductions and tests.
+///
+/// # Safety
+/// The CPU must support AVX2; the camera is above the table (`p.c[2] > 0`).
+#[target_feature(enable = "avx2")]
+pub(crate) unsafe fn table_run(
+    t: &TableView<'_>,
+    p: &HitPose,
+    rx: &[f32],
+    ry: &[f32],
+    row: &mut [[f32; 3]],
+) -> usize {
+    let n = row.len().min(rx.len()).min(ry.len());
+    let bb = &t.shapes_bbox;
+    let reach = _mm256_set1_ps(AO_REACH);
+    let mut done = 0;
+    while done + 8 <= n {
+        // SAFETY: `done + 8 <= n`: eight rays at `done` in both slices.
+        let (x, y) = unsafe {
+            (
+                _mm256_loadu_ps(rx.as_ptr().add(done)),
+                _mm256_loadu_ps(ry.as_ptr().add(done)),
+            )
+        };
+        let (hitm, hx, hy, fp) = hit_lanes(p, x, y);
+        if _mm256_movemask_ps(hitm) != 0xFF {
+            break;
+        }
+        // `Bbox::contains(x, y, fp + AO_REACH)` of the shapes box, per lane.
+        let m = _mm256_add_ps(fp, reach);
+        let near = _mm256_and_ps(
+            _mm256_and_ps(
+                _mm256_cmp_ps(hx, _mm256_sub_ps(_mm256_set1_ps(bb.x0), m), _CMP_GT_OQ),
+                _mm256_cmp_ps(hx, _mm256_add_ps(_mm256_set1_ps(bb.x1), m), _CMP_LT_OQ),
+            ),
+            _mm256_and_ps(
+                _mm256_cmp_ps(hy, _mm256_sub_ps(_mm256_set1_ps(bb.y0), m), _CMP_GT_OQ),
+                _mm256_cmp_ps(hy, _mm256_add_ps(_mm256_set1_ps(bb.y1), m), _CMP_LT_OQ),
+            ),
+        );
+        if _mm256_movemask_ps(near) != 0 {
+            break;
+        }
+        // SAFETY: AVX2 as the caller promises.
+        let Some(alb) = (unsafe { table_albedo8::<2>(t, hx, hy, fp) }) else {
+            break;
+        };
+        let out: &mut [[f32; 3]; 8] = (&mut row[done..done + 8]).try_into().expect("8 pixels");
+        store_lit(t, alb, light8(t, hx, hy), out);
+        done += 8;
+    }
+    done
 }
 
 /// 64-bit wrapping multiply by a constant, per lane (AVX2 has only
