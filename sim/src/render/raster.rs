@@ -230,7 +230,8 @@ struct BagGeom {
     bbox: Bbox,
     /// Contact-shadow offset in the bag frame (shadow falls away from the light).
     ao_shift: [f32; 2],
-    string: Vec<[f32; 2]>,
+    /// The string's segments, lane-parallel for [`Segments::dist2_min`].
+    segments: Segments,
     /// Around the string and the tag (and the bag): gates the tag test.
     string_bbox: Bbox,
     /// Around the string's points only: gates the segment distances.
@@ -252,6 +253,70 @@ impl BagGeom {
     #[inline]
     fn near_cord(&self, area: &Bbox, fp: f32) -> bool {
         area.overlaps(&self.cord_bbox, fp) && self.seg_bboxes.iter().any(|s| area.overlaps(s, fp))
+    }
+}
+
+/// Up to [`Segments::N`] segments of a polyline, one array per quantity
+/// so that [`Segments::dist2_min`] runs lane-parallel.
+#[derive(Debug, Clone)]
+struct Segments {
+    /// Start points.
+    ax: [f32; Segments::N],
+    ay: [f32; Segments::N],
+    /// Start-to-end vectors.
+    bx: [f32; Segments::N],
+    by: [f32; Segments::N],
+    /// `(bx² + by²).max(1e-12)`, as `dist2_segment` computes it.
+    den: [f32; Segments::N],
+}
+
+impl Segments {
+    const N: usize = 16;
+
+    /// The segments between consecutive `points`; unused lanes repeat the
+    /// last segment (a minimum is unchanged by a repeat). No points: zeros
+    /// (never queried: the empty cord box holds no point).
+    fn new(points: &[[f32; 2]]) -> Self {
+        let segs: Vec<[[f32; 2]; 2]> = points.windows(2).map(|w| [w[0], w[1]]).collect();
+        assert!(segs.len() <= Self::N, "string of {} segments", segs.len());
+        let seg = |k: usize| segs.get(k.min(segs.len().saturating_sub(1))).copied();
+        let lane = |f: &dyn Fn([[f32; 2]; 2]) -> f32| -> [f32; Self::N] {
+            std::array::from_fn(|k| seg(k).map_or(0.0, f))
+        };
+        Self {
+            ax: lane(&|s| s[0][0]),
+            ay: lane(&|s| s[0][1]),
+            bx: lane(&|s| s[1][0] - s[0][0]),
+            by: lane(&|s| s[1][1] - s[0][1]),
+            den: lane(&|s| {
+                let (bx, by) = (s[1][0] - s[0][0], s[1][1] - s[0][1]);
+                (bx * bx + by * by).max(1e-12)
+            }),
+        }
+    }
+
+    /// The smallest `dist2_segment` from (px, py) over the segments: the
+    /// same operations per segment, and the minimum of non-NaN values
+    /// does not depend on the order it is taken in (all are ≥ +0).
+    #[inline(always)]
+    fn dist2_min(&self, px: f32, py: f32) -> f32 {
+        let mut d = [0.0f32; Self::N];
+        for (k, d) in d.iter_mut().enumerate() {
+            let (bx, by) = (self.bx[k], self.by[k]);
+            let (qx, qy) = (px - self.ax[k], py - self.ay[k]);
+            let t = ((qx * bx + qy * by) / self.den[k]).clamp(0.0, 1.0);
+            let (dx, dy) = (qx - t * bx, qy - t * by);
+            *d = dx * dx + dy * dy;
+        }
+        // Pairwise: lanes stay in vectors.
+        let mut n = Self::N;
+        while n > 1 {
+            n /= 2;
+            for k in 0..n {
+                d[k] = if d[k + n] < d[k] { d[k + n] } else { d[k] };
+            }
+        }
+        d[0]
     }
 }
 
@@ -636,7 +701,7 @@ impl Scene {
                     texel_per_m,
                     bbox,
                     ao_shift,
-                    string,
+                    segments: Segments::new(&string),
                     string_bbox,
                     seg_bboxes,
                     // No string: an empty box (nothing is inside it).
@@ -911,10 +976,7 @@ impl Scene {
                     // Beyond the cord's box by more than fp the string is
                     // farther than fp: neither hit nor near an edge.
                     if b.cord_bbox.contains(x, y, fp) {
-                        let mut d2 = f32::INFINITY;
-                        for w in b.string.windows(2) {
-                            d2 = d2.min(dist2_segment(x, y, w[0], w[1]));
-                        }
+                        let d2 = b.segments.dist2_min(x, y);
                         let sd = d2.sqrt() - 0.0003;
                         near = near.min(sd.abs());
                         if sd < 0.0 {
