@@ -361,6 +361,10 @@ pub(super) struct TableView<'a> {
     /// [`Scene::shapes_bbox`]: a point outside it, widened by its own
     /// footprint plus [`AO_REACH`], sees only the table.
     pub(super) shapes_bbox: Bbox,
+    /// [`Scene::shape_boxes`] and the tea bag's box: so does a point
+    /// outside each of these, widened the same way.
+    pub(super) shape_boxes: &'a [Bbox],
+    pub(super) bag_bbox: Option<Bbox>,
 }
 
 /// A [`TableView`]'s per-frame constants, each repeated in eight lanes,
@@ -420,6 +424,10 @@ pub struct Scene {
     /// below, the target's, its tag's and its cord's): an area that misses
     /// it, widened by the larger margin, misses each of them.
     shapes_bbox: Bbox,
+    /// The boxes whose union is `shapes_bbox`, one by one, bar the tea
+    /// bag's (`bag_bbox`).
+    shape_boxes: Vec<Bbox>,
+    bag_bbox: Option<Bbox>,
     shadow: Option<ShadowGeom>,
     ambient: f32,
     directional: f32,
@@ -799,24 +807,32 @@ impl Scene {
         let gain = wb.map(|w| w * l.exposure.max(0.0));
         let detail = detail_texture(hash64(seed ^ 0xDE7A));
         let detail_r = detail.data.iter().map(|t| t[0]).chain([0; 3]).collect();
-        let mut shapes_bbox = Bbox {
+        // Every box `Scene::albedo` tests, bar the string's (within it only
+        // the tag's and the cord's matter) and the tea bag's.
+        let mut shape_boxes: Vec<Bbox> = above.iter().chain(&below).map(|o| o.bbox).collect();
+        let mut bag_bbox = None;
+        match &target {
+            TargetGeom::Bag(b) => {
+                bag_bbox = Some(b.bbox);
+                if b.cord_bbox.x0 <= b.cord_bbox.x1 {
+                    shape_boxes.push(b.cord_bbox);
+                }
+                if let Some((t, _)) = &b.tag {
+                    shape_boxes.push(t.bbox);
+                }
+            }
+            TargetGeom::Tags(t) => shape_boxes.push(t.bbox),
+        }
+        let empty = Bbox {
             x0: f32::INFINITY,
             y0: f32::INFINITY,
             x1: f32::NEG_INFINITY,
             y1: f32::NEG_INFINITY,
         };
-        for o in above.iter().chain(&below) {
-            shapes_bbox = shapes_bbox.union(o.bbox);
-        }
-        match &target {
-            TargetGeom::Bag(b) => {
-                shapes_bbox = shapes_bbox.union(b.bbox).union(b.cord_bbox);
-                if let Some((t, _)) = &b.tag {
-                    shapes_bbox = shapes_bbox.union(t.bbox);
-                }
-            }
-            TargetGeom::Tags(t) => shapes_bbox = shapes_bbox.union(t.bbox),
-        }
+        let shapes_bbox = shape_boxes
+            .iter()
+            .chain(&bag_bbox)
+            .fold(empty, |u, b| u.union(*b));
         Ok(Self {
             params: params.clone(),
             table,
@@ -836,6 +852,8 @@ impl Scene {
             above,
             below,
             shapes_bbox,
+            shape_boxes,
+            bag_bbox,
             shadow,
             ambient: l.ambient.max(0.0),
             directional: l.directional.max(0.0),
@@ -1071,6 +1089,8 @@ impl Scene {
             detail_r: &self.detail_r,
             shadow: self.shadow.as_ref(),
             shapes_bbox: self.shapes_bbox,
+            shape_boxes: &self.shape_boxes,
+            bag_bbox: self.bag_bbox,
             splat: TableSplat {
                 ks: std::array::from_fn(|level| [self.table_texel_per_m / (1 << level) as f32; 8]),
                 table_m: std::array::from_fn(|level| tex_masks(&self.table[level])),
@@ -1713,6 +1733,7 @@ fn render_pass_impl<const AVX2: bool>(
                 let done = unsafe {
                     super::simd::table_run(
                         &view,
+                        bag_view.as_ref(),
                         &hit_pose,
                         &rx[b + i0..b + w],
                         &ry[b + i0..b + w],

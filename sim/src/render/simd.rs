@@ -13,7 +13,7 @@
 
 use std::arch::x86_64::*;
 
-use super::raster::{AO_REACH, Finish, TableView};
+use super::raster::{AO_REACH, Bbox, Finish, TableView};
 use super::texture::Texture;
 
 /// Eight lanes of a precomputed splat (a load the compiler can fold into
@@ -504,6 +504,29 @@ pub(crate) unsafe fn bag8(
         let x = _mm256_loadu_ps(xs.as_ptr());
         let y = _mm256_loadu_ps(ys.as_ptr());
         let fp = _mm256_loadu_ps(fps.as_ptr());
+        bag_lanes::<10>(t, b, ring_ok, mixed, x, y, fp, out)
+    }
+}
+
+/// [`bag8`] on lanes in registers. `SITE` gives each caller its own copy
+/// (see [`table_albedo8`]).
+///
+/// # Safety
+/// The CPU must support AVX2.
+#[inline]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn bag_lanes<const SITE: u8>(
+    t: &TableView<'_>,
+    b: &BagView<'_>,
+    ring_ok: bool,
+    mixed: bool,
+    x: __m256,
+    y: __m256,
+    fp: __m256,
+    out: &mut [[f32; 3]; 8],
+) -> bool {
+    unsafe {
         let [fcx, fcy, fc, fs] = b.frame.map(|v| _mm256_set1_ps(v));
         let (dx, dy) = (_mm256_sub_ps(x, fcx), _mm256_sub_ps(y, fcy));
         let lx = _mm256_add_ps(_mm256_mul_ps(fc, dx), _mm256_mul_ps(fs, dy));
@@ -544,7 +567,7 @@ pub(crate) unsafe fn bag8(
                 return false;
             }
         };
-        let Some(tab) = table_albedo8::<1>(t, x, y, fp) else {
+        let Some(tab) = table_albedo8::<SITE>(t, x, y, fp) else {
             return false;
         };
         let one = _mm256_set1_ps(1.0);
@@ -876,13 +899,19 @@ fn hit_lanes(p: &HitPose, x: __m256, y: __m256) -> (__m256, __m256, __m256, __m2
 /// The table-only path for a run of whole groups of eight pixels at the
 /// start of `row` (rays `rx`, `ry`, as many as `row`): hits as [`hit8`],
 /// then [`table8`] while every lane of a group hits the table and lies
-/// outside the scene's shapes box widened by its own footprint plus the
-/// contact-shadow reach. Such a point is outside every shape's box as
-/// `Scene::albedo` tests it (float subtraction rounds monotonically), so
+/// outside the scene's shapes box, or else outside each of the boxes it is
+/// the union of, widened by its own footprint plus the contact-shadow
+/// reach. Such a point is outside every shape's box as `Scene::albedo`
+/// tests it (float subtraction rounds monotonically; inside the string's
+/// box only the tag's and the cord's matter, both in the list), so
 /// `Scene::sample` there is exactly the table's colour with no edge near:
-/// the pixels equal the scalar path's. Stops at the first group that does
-/// not qualify (or needs the scalar table code) and returns how many
-/// pixels it wrote, a multiple of 8; the caller renders the rest.
+/// the pixels equal the scalar path's. A group outside every box but the
+/// tea bag's (`bag`, present for a tea-bag scene) takes [`bag8`]'s kernel
+/// with the ring allowed, as the per-span code would: per lane nothing
+/// lies above the bag, and no string, tag or distractor is within reach.
+/// Stops at the first group that does not qualify (or needs the scalar
+/// code) and returns how many pixels it wrote, a multiple of 8; the
+/// caller renders the rest.
 ///
 /// One call per run keeps the constants in registers and skips the
 /// per-span bounding box reductions and tests.
@@ -892,13 +921,13 @@ fn hit_lanes(p: &HitPose, x: __m256, y: __m256) -> (__m256, __m256, __m256, __m2
 #[target_feature(enable = "avx2")]
 pub(crate) unsafe fn table_run(
     t: &TableView<'_>,
+    bag: Option<&BagView<'_>>,
     p: &HitPose,
     rx: &[f32],
     ry: &[f32],
     row: &mut [[f32; 3]],
 ) -> usize {
     let n = row.len().min(rx.len()).min(ry.len());
-    let bb = &t.shapes_bbox;
     let reach = _mm256_set1_ps(AO_REACH);
     let mut done = 0;
     while done + 8 <= n {
@@ -913,26 +942,49 @@ pub(crate) unsafe fn table_run(
         if _mm256_movemask_ps(hitm) != 0xFF {
             break;
         }
-        // `Bbox::contains(x, y, fp + AO_REACH)` of the shapes box, per lane.
+        // `Bbox::contains(x, y, fp + AO_REACH)` per lane: of the shapes'
+        // union box, and where a lane is in that, of each shape's box.
         let m = _mm256_add_ps(fp, reach);
-        let near = _mm256_and_ps(
+        let inside = |bb: &Bbox| {
             _mm256_and_ps(
-                _mm256_cmp_ps(hx, _mm256_sub_ps(_mm256_set1_ps(bb.x0), m), _CMP_GT_OQ),
-                _mm256_cmp_ps(hx, _mm256_add_ps(_mm256_set1_ps(bb.x1), m), _CMP_LT_OQ),
-            ),
-            _mm256_and_ps(
-                _mm256_cmp_ps(hy, _mm256_sub_ps(_mm256_set1_ps(bb.y0), m), _CMP_GT_OQ),
-                _mm256_cmp_ps(hy, _mm256_add_ps(_mm256_set1_ps(bb.y1), m), _CMP_LT_OQ),
-            ),
-        );
-        if _mm256_movemask_ps(near) != 0 {
-            break;
+                _mm256_and_ps(
+                    _mm256_cmp_ps(hx, _mm256_sub_ps(_mm256_set1_ps(bb.x0), m), _CMP_GT_OQ),
+                    _mm256_cmp_ps(hx, _mm256_add_ps(_mm256_set1_ps(bb.x1), m), _CMP_LT_OQ),
+                ),
+                _mm256_and_ps(
+                    _mm256_cmp_ps(hy, _mm256_sub_ps(_mm256_set1_ps(bb.y0), m), _CMP_GT_OQ),
+                    _mm256_cmp_ps(hy, _mm256_add_ps(_mm256_set1_ps(bb.y1), m), _CMP_LT_OQ),
+                ),
+            )
+        };
+        let out: &mut [[f32; 3]; 8] = (&mut row[done..done + 8]).try_into().expect("8 pixels");
+        if _mm256_movemask_ps(inside(&t.shapes_bbox)) != 0 {
+            if t.shape_boxes
+                .iter()
+                .any(|b| _mm256_movemask_ps(inside(b)) != 0)
+            {
+                break;
+            }
+            if let Some(bb) = &t.bag_bbox
+                && _mm256_movemask_ps(inside(bb)) != 0
+            {
+                // Near the tea bag only: its kernel, as the per-span code
+                // runs it there (nothing above, ring allowed: no string,
+                // tag or distractor within reach of any lane).
+                // SAFETY: AVX2 as the caller promises.
+                if bag
+                    .is_some_and(|b| unsafe { bag_lanes::<11>(t, b, true, false, hx, hy, fp, out) })
+                {
+                    done += 8;
+                    continue;
+                }
+                break;
+            }
         }
         // SAFETY: AVX2 as the caller promises.
         let Some(alb) = (unsafe { table_albedo8::<2>(t, hx, hy, fp) }) else {
             break;
         };
-        let out: &mut [[f32; 3]; 8] = (&mut row[done..done + 8]).try_into().expect("8 pixels");
         store_lit(t, alb, light8(t, hx, hy), out);
         done += 8;
     }
