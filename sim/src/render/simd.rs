@@ -5,8 +5,8 @@
 //! This kernel evaluates exactly the operations of the scalar
 //! `Scene::sample_table` — same IEEE operations in the same order, no fused
 //! multiply-adds — so its pixels are bit-identical to the scalar path (a
-//! unit test checks that). Lanes that the kernel does not cover (mixed mip
-//! levels or grain in one group, coordinates beyond `i32` texel range) are
+//! unit test checks that). Groups that the kernel does not cover (mixed mip
+//! levels in one group, coordinates beyond `i32` texel range) are
 //! reported back and rendered by the scalar code.
 
 #![cfg(target_arch = "x86_64")]
@@ -183,10 +183,9 @@ unsafe fn table_albedo8<const SITE: u8>(
             (0, 0) => 2,
             _ => return None,
         };
-        let grain = _mm256_movemask_ps(_mm256_cmp_ps(fp, _mm256_set1_ps(0.0006), _CMP_LT_OQ));
-        if grain != 0 && grain != 0xFF {
-            return None;
-        }
+        // Lanes with the fine grain (fp < 0.0006); a group may mix them.
+        let gm = _mm256_cmp_ps(fp, _mm256_set1_ps(0.0006), _CMP_LT_OQ);
+        let grain = _mm256_movemask_ps(gm);
         // texel_per_m / 2^level, cos and sin of the grain angle.
         let (c, s) = (ld(&sp.rot[0]), ld(&sp.rot[1]));
         let u = _mm256_add_ps(_mm256_mul_ps(c, x), _mm256_mul_ps(s, y));
@@ -203,12 +202,15 @@ unsafe fn table_albedo8<const SITE: u8>(
         );
         let gx = _mm256_mul_ps(x, _mm256_set1_ps(8000.0));
         let gy = _mm256_mul_ps(y, _mm256_set1_ps(8000.0));
-        let far = if grain == 0xFF {
+        let far = if grain != 0 {
             _mm256_or_ps(
                 far,
-                _mm256_or_ps(
-                    _mm256_cmp_ps(abs(gx), lim, _CMP_NLT_UQ),
-                    _mm256_cmp_ps(abs(gy), lim, _CMP_NLT_UQ),
+                _mm256_and_ps(
+                    gm,
+                    _mm256_or_ps(
+                        _mm256_cmp_ps(abs(gx), lim, _CMP_NLT_UQ),
+                        _mm256_cmp_ps(abs(gy), lim, _CMP_NLT_UQ),
+                    ),
                 ),
             )
         } else {
@@ -220,9 +222,10 @@ unsafe fn table_albedo8<const SITE: u8>(
         let tex = &t.table[level];
         let mut alb =
             sample_wrap_from::<3, 4>(&sp.table_m[level], tex.data.as_ptr() as *const i32, tu, tv);
-        if grain == 0xFF {
+        if grain != 0 {
             // The grain's first channel as bytes: a quarter of the cache
-            // footprint, the same texel values.
+            // footprint, the same texel values. (Lanes without grain gather
+            // too: masked coordinates stay inside the texture.)
             debug_assert!(t.detail_r.len() >= t.detail.data.len() + 3);
             let [d] =
                 sample_wrap_from::<1, 1>(&sp.detail_m, t.detail_r.as_ptr() as *const i32, gx, gy);
@@ -231,7 +234,11 @@ unsafe fn table_albedo8<const SITE: u8>(
                 _mm256_mul_ps(ld(&sp.detail_gain), _mm256_sub_ps(d, _mm256_set1_ps(0.5))),
             );
             for a in &mut alb {
-                *a = _mm256_mul_ps(*a, f);
+                *a = if grain == 0xFF {
+                    _mm256_mul_ps(*a, f)
+                } else {
+                    _mm256_blendv_ps(*a, _mm256_mul_ps(*a, f), gm)
+                };
             }
         }
         Some(alb)
