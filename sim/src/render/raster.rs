@@ -1220,9 +1220,10 @@ pub struct Renderer {
     /// The centre rays' x and y again, contiguous (for SIMD loads).
     rx: Vec<f32>,
     ry: Vec<f32>,
-    acc: Vec<[f32; 3]>,
-    /// One row of linear RGB.
-    row: Vec<[f32; 3]>,
+    /// Motion-blur accumulator, each row planar as `row`.
+    acc: Vec<f32>,
+    /// One row of linear RGB, planar: W red values, W green, W blue.
+    row: Vec<f32>,
     lut: Vec<u8>,
     /// The same table as 32-bit entries, for SIMD gathers.
     lut32: Vec<i32>,
@@ -1231,7 +1232,7 @@ pub struct Renderer {
     simd: bool,
     /// One row scratch buffer per extra render thread (empty: render on
     /// the calling thread only).
-    spare_rows: Vec<Vec<[f32; 3]>>,
+    spare_rows: Vec<Vec<f32>>,
 }
 
 /// The sensor stage: vignetting, noise, sRGB response, for one frame.
@@ -1272,16 +1273,20 @@ impl Finish<'_> {
         }
     }
 
-    /// A row of pixels starting at image index `base`.
-    fn row(&self, base: usize, rgb: &[[f32; 3]], r2: &[f32], out: &mut [u8]) {
+    /// A row of pixels starting at image index `base`; `rgb` holds the
+    /// row's R values, then its G, then its B (planar, see [`put`]).
+    fn row(&self, base: usize, rgb: &[f32], r2: &[f32], out: &mut [u8]) {
+        let n = r2.len();
+        assert!(rgb.len() == 3 * n && out.len() == 3 * n);
         let mut i0 = 0;
         #[cfg(target_arch = "x86_64")]
         if self.simd && std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: AVX2 detected just above; `r2` and `out` match `rgb`.
+            // SAFETY: AVX2 detected just above; `rgb` and `out` match `r2`.
             i0 = unsafe { super::simd::finish_row(self, base, rgb, r2, out) };
         }
-        for i in i0..rgb.len() {
-            self.pixel(base + i, rgb[i], r2[i], &mut out[3 * i..3 * i + 3]);
+        for i in i0..n {
+            let c = [rgb[i], rgb[n + i], rgb[2 * n + i]];
+            self.pixel(base + i, c, r2[i], &mut out[3 * i..3 * i + 3]);
         }
     }
 }
@@ -1345,8 +1350,8 @@ impl Renderer {
             rx,
             ry,
             r2: r2s,
-            acc: vec![[0.0; 3]; w * h],
-            row: vec![[0.0; 3]; w],
+            acc: vec![0.0; 3 * w * h],
+            row: vec![0.0; 3 * w],
             lut: srgb_lut(),
             lut32: srgb_lut().into_iter().map(i32::from).collect(),
             simd: true,
@@ -1458,7 +1463,7 @@ impl Renderer {
     pub fn set_threads(&mut self, n: usize) {
         let w = self.model.intrinsics.width as usize;
         self.spare_rows
-            .resize_with(n.max(1) - 1, || vec![[0.0; 3]; w]);
+            .resize_with(n.max(1) - 1, || vec![0.0; 3 * w]);
     }
 
     /// How many threads [`Renderer::render`] uses.
@@ -1496,13 +1501,7 @@ impl FrameJob<'_> {
     /// `acc` (those rows' accumulator) and the one-row scratch `row`.
     /// Every pixel depends only on its own position, so any split of the
     /// rows gives the same bytes.
-    fn band(
-        &self,
-        rows: std::ops::Range<usize>,
-        row: &mut [[f32; 3]],
-        acc: &mut [[f32; 3]],
-        out: &mut [u8],
-    ) {
+    fn band(&self, rows: std::ops::Range<usize>, row: &mut [f32], acc: &mut [f32], out: &mut [u8]) {
         let w = self.k.width as usize;
         let j0 = rows.start;
         let nrows = rows.len();
@@ -1532,8 +1531,8 @@ impl FrameJob<'_> {
                 );
             }
             Some(poses) => {
-                let acc = &mut acc[..nrows * w];
-                acc.iter_mut().for_each(|a| *a = [0.0; 3]);
+                let acc = &mut acc[..3 * nrows * w];
+                acc.iter_mut().for_each(|a| *a = 0.0);
                 let wt = 1.0 / poses.len() as f32;
                 for p in poses {
                     render_pass(
@@ -1548,11 +1547,9 @@ impl FrameJob<'_> {
                         rows.clone(),
                         row,
                         |j, rgb| {
-                            let o = (j - j0) * w;
-                            for (a, c) in acc[o..o + w].iter_mut().zip(rgb) {
-                                a[0] += c[0] * wt;
-                                a[1] += c[1] * wt;
-                                a[2] += c[2] * wt;
+                            let o = 3 * (j - j0) * w;
+                            for (a, c) in acc[o..o + 3 * w].iter_mut().zip(rgb) {
+                                *a += c * wt;
                             }
                         },
                     );
@@ -1561,7 +1558,7 @@ impl FrameJob<'_> {
                     let (base, o) = ((j0 + r) * w, r * w);
                     self.fin.row(
                         base,
-                        &acc[o..o + w],
+                        &acc[3 * o..3 * (o + w)],
                         &self.r2[base..base + w],
                         &mut out[3 * o..3 * (o + w)],
                     );
@@ -1580,18 +1577,18 @@ impl FrameJob<'_> {
     /// the same bytes.
     fn threaded(
         &self,
-        row: &mut [[f32; 3]],
-        spare_rows: &mut [Vec<[f32; 3]>],
-        acc: &mut [[f32; 3]],
+        row: &mut [f32],
+        spare_rows: &mut [Vec<f32>],
+        acc: &mut [f32],
         out: &mut [u8],
     ) {
         let w = self.k.width as usize;
         let work = std::sync::Mutex::new(
             out.chunks_mut(3 * w * CHUNK_ROWS)
-                .zip(acc.chunks_mut(w * CHUNK_ROWS))
+                .zip(acc.chunks_mut(3 * w * CHUNK_ROWS))
                 .enumerate(),
         );
-        let worker = |row: &mut [[f32; 3]]| {
+        let worker = |row: &mut [f32]| {
             loop {
                 // A poisoned lock means another worker panicked; the scope
                 // re-raises that panic, so just keep the iterator going.
@@ -1614,8 +1611,17 @@ impl FrameJob<'_> {
     }
 }
 
+/// Pixel `i` of a planar row (W red values, W green, W blue) set to `c`.
+#[inline(always)]
+fn put(row: &mut [f32], i: usize, c: [f32; 3]) {
+    let w = row.len() / 3;
+    row[i] = c[0];
+    row[w + i] = c[1];
+    row[2 * w + i] = c[2];
+}
+
 /// One pass over all pixels from one pose: each row's linear RGB is built
-/// in `row` and handed to `on_row(row_index, row)`.
+/// in `row` (planar, see [`put`]) and handed to `on_row(row_index, row)`.
 ///
 /// Dispatches to a copy of [`render_pass_impl`] compiled for AVX2 where the
 /// CPU has it (floor without a branch, three-operand SIMD): the same IEEE
@@ -1632,8 +1638,8 @@ fn render_pass(
     scene: &Scene,
     pose: &Isometry3<f64>,
     rows: std::ops::Range<usize>,
-    row: &mut [[f32; 3]],
-    on_row: impl FnMut(usize, &[[f32; 3]]),
+    row: &mut [f32],
+    on_row: impl FnMut(usize, &[f32]),
 ) {
     #[cfg(target_arch = "x86_64")]
     if simd && std::arch::is_x86_feature_detected!("avx2") {
@@ -1662,8 +1668,8 @@ unsafe fn render_pass_avx2(
     scene: &Scene,
     pose: &Isometry3<f64>,
     rows: std::ops::Range<usize>,
-    row: &mut [[f32; 3]],
-    on_row: impl FnMut(usize, &[[f32; 3]]),
+    row: &mut [f32],
+    on_row: impl FnMut(usize, &[f32]),
 ) {
     render_pass_impl::<true>(
         rays, centers, corners, pix, k, scene, pose, rows, row, on_row,
@@ -1681,8 +1687,8 @@ fn render_pass_impl<const AVX2: bool>(
     scene: &Scene,
     pose: &Isometry3<f64>,
     rows: std::ops::Range<usize>,
-    row: &mut [[f32; 3]],
-    mut on_row: impl FnMut(usize, &[[f32; 3]]),
+    row: &mut [f32],
+    mut on_row: impl FnMut(usize, &[f32]),
 ) {
     let w = k.width as usize;
     #[cfg_attr(not(target_arch = "x86_64"), allow(unused_variables))]
@@ -1737,7 +1743,8 @@ fn render_pass_impl<const AVX2: bool>(
                         &hit_pose,
                         &rx[b + i0..b + w],
                         &ry[b + i0..b + w],
-                        &mut row[i0..w],
+                        row,
+                        i0,
                     )
                 };
                 if done > 0 {
@@ -1819,21 +1826,15 @@ fn render_pass_impl<const AVX2: bool>(
                 if AVX2 {
                     // SPAN is 8: one group, written straight into the row.
                     if n == 8 {
-                        let out: &mut [[f32; 3]; 8] =
-                            (&mut row[i0..i0 + 8]).try_into().expect("8 pixels");
                         // SAFETY: AVX2 is true only in the copy of this loop
                         // that `render_pass` runs after detecting AVX2.
-                        let done = unsafe { super::simd::table8(&view, &xs, &ys, &fps, out) };
-                        if !done {
-                            for (k, c) in out.iter_mut().enumerate() {
-                                *c = scene.sample_table(xs[k], ys[k], fps[k]);
-                            }
+                        if unsafe { super::simd::table8(&view, &xs, &ys, &fps, row, i0) } {
+                            k0 = 8;
                         }
-                        k0 = 8;
                     }
                 }
                 for k in k0..n {
-                    row[i0 + k] = scene.sample_table(xs[k], ys[k], fps[k]);
+                    put(row, i0 + k, scene.sample_table(xs[k], ys[k], fps[k]));
                 }
                 continue;
             }
@@ -1861,7 +1862,9 @@ fn render_pass_impl<const AVX2: bool>(
                         &mut rgb,
                     )
                 } {
-                    row[i0..i0 + 8].copy_from_slice(&rgb);
+                    for (k, c) in rgb.into_iter().enumerate() {
+                        put(row, i0 + k, c);
+                    }
                     continue;
                 }
             }
@@ -1869,12 +1872,12 @@ fn render_pass_impl<const AVX2: bool>(
                 let (x, y, fp) = (xs[k], ys[k], fps[k]);
                 let i = i0 + k;
                 if x.is_nan() {
-                    row[i] = background;
+                    put(row, i, background);
                     continue;
                 }
                 let (rgb, near) = scene.sample(x, y, fp);
                 if near >= fp {
-                    row[i] = rgb;
+                    put(row, i, rgb);
                     continue;
                 }
                 // Near an edge: 4 × 4 supersampling with rays interpolated
@@ -1974,7 +1977,7 @@ fn render_pass_impl<const AVX2: bool>(
                     sum[1] += col[1];
                     sum[2] += col[2];
                 }
-                row[i] = scale3(sum, 1.0 / 16.0);
+                put(row, i, scale3(sum, 1.0 / 16.0));
             }
         }
         on_row(j, row);

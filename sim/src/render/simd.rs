@@ -315,14 +315,20 @@ fn light8(t: &TableView<'_>, x: __m256, y: __m256) -> __m256 {
     _mm256_mul_ps(_mm256_add_ps(ld(&sp.ambient), dir), hot)
 }
 
-/// `alb × gain × e` per channel, stored to eight RGB triples.
+/// `alb × gain × e` per channel.
 #[inline]
 #[target_feature(enable = "avx2")]
-fn store_lit(t: &TableView<'_>, alb: [__m256; 3], e: __m256, out: &mut [[f32; 3]; 8]) {
-    let c: [__m256; 3] = std::array::from_fn(|k| {
+fn lit(t: &TableView<'_>, alb: [__m256; 3], e: __m256) -> [__m256; 3] {
+    std::array::from_fn(|k| {
         let l = _mm256_mul_ps(ld(&t.splat.gain[k]), e);
         _mm256_mul_ps(alb[k], l)
-    });
+    })
+}
+
+/// R, G, B lanes stored to eight RGB triples.
+#[inline]
+#[target_feature(enable = "avx2")]
+fn store_triples(c: [__m256; 3], out: &mut [[f32; 3]; 8]) {
     let v = interleave3(c);
     let p = out.as_mut_ptr() as *mut f32;
     // SAFETY: `out` holds 24 contiguous floats.
@@ -333,44 +339,24 @@ fn store_lit(t: &TableView<'_>, alb: [__m256; 3], e: __m256, out: &mut [[f32; 3]
     }
 }
 
-/// Eight RGB triples (24 consecutive floats in three vectors) split into
-/// their R, G and B lanes: pure data movement.
+/// R, G, B lanes stored as pixels `i..i + 8` of a planar row (W red
+/// values, W green, W blue).
 #[inline]
 #[target_feature(enable = "avx2")]
-fn deinterleave3(v: [__m256; 3]) -> [__m256; 3] {
-    // Channel c of pixel q sits at float 3q + c: vector (3q + c) / 8, lane
-    // (3q + c) % 8. Per channel, permute each vector so its elements land
-    // in their pixel's lane, then blend the three.
-    let idx = |c: usize, src: usize| {
-        let mut a = [0i32; 8];
-        for (q, v) in a.iter_mut().enumerate() {
-            let f = 3 * q + c;
-            if f / 8 == src {
-                *v = (f % 8) as i32;
-            }
-        }
-        // SAFETY: `a` holds eight i32.
-        unsafe { _mm256_loadu_si256(a.as_ptr() as *const __m256i) }
-    };
-    macro_rules! chan {
-        ($c:expr, $m0:expr, $m1:expr) => {{
-            let a = _mm256_permutevar8x32_ps(v[0], idx($c, 0));
-            let b = _mm256_permutevar8x32_ps(v[1], idx($c, 1));
-            let d = _mm256_permutevar8x32_ps(v[2], idx($c, 2));
-            _mm256_blend_ps::<$m1>(_mm256_blend_ps::<$m0>(a, b), d)
-        }};
+fn store_planar(c: [__m256; 3], row: &mut [f32], i: usize) {
+    let w = row.len() / 3;
+    assert!(i + 8 <= w);
+    let p = row.as_mut_ptr();
+    // SAFETY: i + 8 <= w, so each channel's 8 floats lie within `row`.
+    unsafe {
+        _mm256_storeu_ps(p.add(i), c[0]);
+        _mm256_storeu_ps(p.add(w + i), c[1]);
+        _mm256_storeu_ps(p.add(2 * w + i), c[2]);
     }
-    // Pixels (lanes) taken from vector 1 (mask m0) and vector 2 (mask m1):
-    // R (floats 0, 3, …, 21): 3..=5 and 6, 7; G (1, 4, …, 22): 3, 4 and
-    // 5..=7; B (2, 5, …, 23): 2..=4 and 5..=7.
-    [
-        chan!(0, 0b0011_1000, 0b1100_0000),
-        chan!(1, 0b0001_1000, 0b1110_0000),
-        chan!(2, 0b0001_1100, 0b1110_0000),
-    ]
 }
 
-/// The inverse of [`deinterleave3`]: R, G, B lanes to eight triples.
+/// R, G, B lanes to eight RGB triples (24 consecutive floats in three
+/// vectors): pure data movement.
 #[inline]
 #[target_feature(enable = "avx2")]
 fn interleave3(c: [__m256; 3]) -> [__m256; 3] {
@@ -404,8 +390,9 @@ fn interleave3(c: [__m256; 3]) -> [__m256; 3] {
 }
 
 /// Linear RGB of the table (albedo × light) at eight table points, as the
-/// scalar `Scene::sample_table`. Returns false, writing nothing, where the
-/// group needs the scalar path.
+/// scalar `Scene::sample_table`, stored as pixels `i..i + 8` of the planar
+/// `row`. Returns false, writing nothing, where the group needs the scalar
+/// path.
 ///
 /// # Safety
 /// The CPU must support AVX2.
@@ -416,7 +403,8 @@ pub(crate) unsafe fn table8(
     xs: &[f32; 8],
     ys: &[f32; 8],
     fps: &[f32; 8],
-    out: &mut [[f32; 3]; 8],
+    row: &mut [f32],
+    i: usize,
 ) -> bool {
     unsafe {
         let x = _mm256_loadu_ps(xs.as_ptr());
@@ -425,7 +413,7 @@ pub(crate) unsafe fn table8(
         let Some(alb) = table_albedo8::<0>(t, x, y, fp) else {
             return false;
         };
-        store_lit(t, alb, light8(t, x, y), out);
+        store_planar(lit(t, alb, light8(t, x, y)), row, i);
         true
     }
 }
@@ -511,12 +499,16 @@ pub(crate) unsafe fn bag8(
         let x = _mm256_loadu_ps(xs.as_ptr());
         let y = _mm256_loadu_ps(ys.as_ptr());
         let fp = _mm256_loadu_ps(fps.as_ptr());
-        bag_lanes::<10>(t, b, ring_ok, mixed, x, y, fp, out)
+        let Some(c) = bag_lanes::<10>(t, b, ring_ok, mixed, x, y, fp) else {
+            return false;
+        };
+        store_triples(c, out);
+        true
     }
 }
 
-/// [`bag8`] on lanes in registers. `SITE` gives each caller its own copy
-/// (see [`table_albedo8`]).
+/// [`bag8`] on lanes in registers, returning the R, G, B lanes (`None`:
+/// false). `SITE` gives each caller its own copy (see [`table_albedo8`]).
 ///
 /// # Safety
 /// The CPU must support AVX2.
@@ -531,8 +523,7 @@ unsafe fn bag_lanes<const SITE: u8>(
     x: __m256,
     y: __m256,
     fp: __m256,
-    out: &mut [[f32; 3]; 8],
-) -> bool {
+) -> Option<[__m256; 3]> {
     unsafe {
         let [fcx, fcy, fc, fs] = b.frame.map(|v| _mm256_set1_ps(v));
         let (dx, dy) = (_mm256_sub_ps(x, fcx), _mm256_sub_ps(y, fcy));
@@ -558,7 +549,7 @@ unsafe fn bag_lanes<const SITE: u8>(
         let (take_in, take_out) = if mixed {
             // Sub-samples of an outline pixel: each lane is bag or ring.
             if !ring_ok {
-                return false;
+                return None;
             }
             let m = _mm256_movemask_ps(inside);
             (m != 0, m != 0xFF)
@@ -571,12 +562,10 @@ unsafe fn bag_lanes<const SITE: u8>(
             } else if ring_ok && _mm256_movemask_ps(_mm256_cmp_ps(sd, fp, _CMP_GE_OQ)) == 0xFF {
                 (false, true)
             } else {
-                return false;
+                return None;
             }
         };
-        let Some(tab) = table_albedo8::<SITE>(t, x, y, fp) else {
-            return false;
-        };
+        let tab = table_albedo8::<SITE>(t, x, y, fp)?;
         let one = _mm256_set1_ps(1.0);
         let col_out = if take_out {
             // Contact shadow where the bag's box (widened by fp) holds the point.
@@ -651,8 +640,7 @@ unsafe fn bag_lanes<const SITE: u8>(
         } else {
             col_out
         };
-        store_lit(t, col, light8(t, x, y), out);
-        true
+        Some(lit(t, col, light8(t, x, y)))
     }
 }
 
@@ -661,25 +649,30 @@ unsafe fn bag_lanes<const SITE: u8>(
 /// One call per row lets the compiler keep the per-frame constants in
 /// registers across the groups instead of re-broadcasting them per group.
 ///
+/// `rgb` is planar: the row's R values, then its G, then its B.
+///
 /// # Safety
-/// The CPU must support AVX2; `r2` holds as many entries as `rgb`, `out`
-/// three bytes per entry.
+/// The CPU must support AVX2; `rgb` holds three floats per entry of `r2`,
+/// `out` three bytes.
 #[target_feature(enable = "avx2")]
 pub(crate) unsafe fn finish_row(
     f: &Finish<'_>,
     base: usize,
-    rgb: &[[f32; 3]],
+    rgb: &[f32],
     r2: &[f32],
     out: &mut [u8],
 ) -> usize {
+    let n = r2.len();
+    let (r, gb) = rgb.split_at(n);
+    let (g, b) = gb.split_at(n);
     let mut i0 = 0;
-    while i0 + 8 <= rgb.len() {
+    while i0 + 8 <= n {
         // SAFETY: AVX2 as the caller promises; the slices hold 8 entries.
         unsafe {
             finish8(
                 f,
                 base + i0,
-                &rgb[i0..i0 + 8],
+                [&r[i0..i0 + 8], &g[i0..i0 + 8], &b[i0..i0 + 8]],
                 &r2[i0..i0 + 8],
                 &mut out[3 * i0..3 * i0 + 24],
             )
@@ -693,11 +686,12 @@ pub(crate) unsafe fn finish_row(
 /// `base`, as the scalar `Finish::pixel` (bit-identical).
 ///
 /// # Safety
-/// The CPU must support AVX2; `rgb` and `r2` hold 8 entries, `out` 24 bytes.
+/// The CPU must support AVX2; `rgb` (R, G and B values) and `r2` hold 8
+/// entries, `out` 24 bytes.
 #[inline]
 #[target_feature(enable = "avx2")]
-unsafe fn finish8(f: &Finish<'_>, base: usize, rgb: &[[f32; 3]], r2: &[f32], out: &mut [u8]) {
-    assert!(rgb.len() >= 8 && r2.len() >= 8 && out.len() >= 24);
+unsafe fn finish8(f: &Finish<'_>, base: usize, rgb: [&[f32]; 3], r2: &[f32], out: &mut [u8]) {
+    assert!(rgb.iter().all(|c| c.len() >= 8) && r2.len() >= 8 && out.len() >= 24);
     unsafe {
         // hash64(seed ^ index) for the eight pixels, two vectors of four
         // 64-bit lanes, then split into low and high 32-bit halves.
@@ -746,13 +740,8 @@ unsafe fn finish8(f: &Finish<'_>, base: usize, rgb: &[[f32; 3]], r2: &[f32], out
             ),
             zero,
         );
-        let p = rgb.as_ptr() as *const f32;
-        // `rgb` holds at least 8 triples: 24 contiguous floats.
-        let c = deinterleave3([
-            _mm256_loadu_ps(p),
-            _mm256_loadu_ps(p.add(8)),
-            _mm256_loadu_ps(p.add(16)),
-        ]);
+        // Each channel holds at least 8 floats (asserted above).
+        let c = rgb.map(|c| _mm256_loadu_ps(c.as_ptr()));
         let lum = _mm256_mul_ps(
             _mm256_add_ps(
                 _mm256_add_ps(
@@ -932,9 +921,13 @@ pub(crate) unsafe fn table_run(
     p: &HitPose,
     rx: &[f32],
     ry: &[f32],
-    row: &mut [[f32; 3]],
+    row: &mut [f32],
+    i0: usize,
 ) -> usize {
-    let n = row.len().min(rx.len()).min(ry.len());
+    let n = (row.len() / 3)
+        .saturating_sub(i0)
+        .min(rx.len())
+        .min(ry.len());
     let reach = _mm256_set1_ps(AO_REACH);
     let mut done = 0;
     while done + 8 <= n {
@@ -964,7 +957,6 @@ pub(crate) unsafe fn table_run(
                 ),
             )
         };
-        let out: &mut [[f32; 3]; 8] = (&mut row[done..done + 8]).try_into().expect("8 pixels");
         if _mm256_movemask_ps(inside(&t.shapes_bbox)) != 0 {
             if t.shape_boxes
                 .iter()
@@ -979,20 +971,21 @@ pub(crate) unsafe fn table_run(
                 // runs it there (nothing above, ring allowed: no string,
                 // tag or distractor within reach of any lane).
                 // SAFETY: AVX2 as the caller promises.
-                if bag
-                    .is_some_and(|b| unsafe { bag_lanes::<11>(t, b, true, false, hx, hy, fp, out) })
-                {
-                    done += 8;
-                    continue;
-                }
-                break;
+                let Some(c) =
+                    bag.and_then(|b| unsafe { bag_lanes::<11>(t, b, true, false, hx, hy, fp) })
+                else {
+                    break;
+                };
+                store_planar(c, row, i0 + done);
+                done += 8;
+                continue;
             }
         }
         // SAFETY: AVX2 as the caller promises.
         let Some(alb) = (unsafe { table_albedo8::<2>(t, hx, hy, fp) }) else {
             break;
         };
-        store_lit(t, alb, light8(t, hx, hy), out);
+        store_planar(lit(t, alb, light8(t, hx, hy)), row, i0 + done);
         done += 8;
     }
     done
