@@ -13,7 +13,9 @@
 //! bag. Those spans (most of a frame) and the sensor stage run in AVX2
 //! kernels ([`super::simd`]) that repeat the scalar arithmetic operation
 //! for operation, so images do not depend on the CPU; everything else
-//! takes the scalar path.
+//! takes the scalar path. Runs of table-only spans, tested lane by lane
+//! against the union of the shapes' boxes, go through one fused kernel
+//! call per run ([`super::simd::table_run`]).
 
 use std::sync::Arc;
 
@@ -150,7 +152,7 @@ fn scale3(a: [f32; 3], s: f32) -> [f32; 3] {
 // ----------------------------------------------------------------- objects
 
 /// How far (m) the soft contact shadow of a flat object reaches on the table.
-const AO_REACH: f32 = 0.005;
+pub(super) const AO_REACH: f32 = 0.005;
 
 #[derive(Debug, Clone, Copy)]
 enum Shape {
@@ -258,7 +260,8 @@ struct BagGeom {
     bbox: Bbox,
     /// Contact-shadow offset in the bag frame (shadow falls away from the light).
     ao_shift: [f32; 2],
-    string: Vec<[f32; 2]>,
+    /// The string's segments, lane-parallel for [`Segments::dist2_min`].
+    segments: Segments,
     /// Around the string and the tag (and the bag): gates the tag test.
     string_bbox: Bbox,
     /// Around the string's points only: gates the segment distances.
@@ -280,6 +283,70 @@ impl BagGeom {
     #[inline]
     fn near_cord(&self, area: &Bbox, fp: f32) -> bool {
         area.overlaps(&self.cord_bbox, fp) && self.seg_bboxes.iter().any(|s| area.overlaps(s, fp))
+    }
+}
+
+/// Up to [`Segments::N`] segments of a polyline, one array per quantity
+/// so that [`Segments::dist2_min`] runs lane-parallel.
+#[derive(Debug, Clone)]
+struct Segments {
+    /// Start points.
+    ax: [f32; Segments::N],
+    ay: [f32; Segments::N],
+    /// Start-to-end vectors.
+    bx: [f32; Segments::N],
+    by: [f32; Segments::N],
+    /// `(bx² + by²).max(1e-12)`, as `dist2_segment` computes it.
+    den: [f32; Segments::N],
+}
+
+impl Segments {
+    const N: usize = 16;
+
+    /// The segments between consecutive `points`; unused lanes repeat the
+    /// last segment (a minimum is unchanged by a repeat). No points: zeros
+    /// (never queried: the empty cord box holds no point).
+    fn new(points: &[[f32; 2]]) -> Self {
+        let segs: Vec<[[f32; 2]; 2]> = points.windows(2).map(|w| [w[0], w[1]]).collect();
+        assert!(segs.len() <= Self::N, "string of {} segments", segs.len());
+        let seg = |k: usize| segs.get(k.min(segs.len().saturating_sub(1))).copied();
+        let lane = |f: &dyn Fn([[f32; 2]; 2]) -> f32| -> [f32; Self::N] {
+            std::array::from_fn(|k| seg(k).map_or(0.0, f))
+        };
+        Self {
+            ax: lane(&|s| s[0][0]),
+            ay: lane(&|s| s[0][1]),
+            bx: lane(&|s| s[1][0] - s[0][0]),
+            by: lane(&|s| s[1][1] - s[0][1]),
+            den: lane(&|s| {
+                let (bx, by) = (s[1][0] - s[0][0], s[1][1] - s[0][1]);
+                (bx * bx + by * by).max(1e-12)
+            }),
+        }
+    }
+
+    /// The smallest `dist2_segment` from (px, py) over the segments: the
+    /// same operations per segment, and the minimum of non-NaN values
+    /// does not depend on the order it is taken in (all are ≥ +0).
+    #[inline(always)]
+    fn dist2_min(&self, px: f32, py: f32) -> f32 {
+        let mut d = [0.0f32; Self::N];
+        for (k, d) in d.iter_mut().enumerate() {
+            let (bx, by) = (self.bx[k], self.by[k]);
+            let (qx, qy) = (px - self.ax[k], py - self.ay[k]);
+            let t = ((qx * bx + qy * by) / self.den[k]).clamp(0.0, 1.0);
+            let (dx, dy) = (qx - t * bx, qy - t * by);
+            *d = dx * dx + dy * dy;
+        }
+        // Pairwise: lanes stay in vectors.
+        let mut n = Self::N;
+        while n > 1 {
+            n /= 2;
+            for k in 0..n {
+                d[k] = if d[k + n] < d[k] { d[k + n] } else { d[k] };
+            }
+        }
+        d[0]
     }
 }
 
@@ -321,6 +388,13 @@ pub(super) struct TableView<'a> {
     pub(super) shadow: Option<&'a ShadowGeom>,
     /// The scene's table and lighting constants as eight-lane splats.
     pub(super) splat: TableSplat,
+    /// [`Scene::shapes_bbox`]: a point outside it, widened by its own
+    /// footprint plus [`AO_REACH`], sees only the table.
+    pub(super) shapes_bbox: Bbox,
+    /// [`Scene::shape_boxes`] and the tea bag's box: so does a point
+    /// outside each of these, widened the same way.
+    pub(super) shape_boxes: &'a [Bbox],
+    pub(super) bag_bbox: Option<Bbox>,
 }
 
 /// A [`TableView`]'s per-frame constants, each repeated in eight lanes,
@@ -380,6 +454,10 @@ pub struct Scene {
     /// below, the target's, its tag's and its cord's): an area that misses
     /// it, widened by the larger margin, misses each of them.
     shapes_bbox: Bbox,
+    /// The boxes whose union is `shapes_bbox`, one by one, bar the tea
+    /// bag's (`bag_bbox`).
+    shape_boxes: Vec<Bbox>,
+    bag_bbox: Option<Bbox>,
     shadow: Option<ShadowGeom>,
     ambient: f32,
     directional: f32,
@@ -697,7 +775,7 @@ impl Scene {
                     texel_per_m,
                     bbox,
                     ao_shift,
-                    string,
+                    segments: Segments::new(&string),
                     string_bbox,
                     seg_bboxes,
                     // No string: an empty box (nothing is inside it).
@@ -803,24 +881,32 @@ impl Scene {
         let gain = wb.map(|w| w * l.exposure.max(0.0));
         let detail = detail_texture(hash64(seed ^ 0xDE7A));
         let detail_r = detail.data.iter().map(|t| t[0]).chain([0; 3]).collect();
-        let mut shapes_bbox = Bbox {
+        // Every box `Scene::albedo` tests, bar the string's (within it only
+        // the tag's and the cord's matter) and the tea bag's.
+        let mut shape_boxes: Vec<Bbox> = above.iter().chain(&below).map(|o| o.bbox).collect();
+        let mut bag_bbox = None;
+        match &target {
+            TargetGeom::Bag(b) => {
+                bag_bbox = Some(b.bbox);
+                if b.cord_bbox.x0 <= b.cord_bbox.x1 {
+                    shape_boxes.push(b.cord_bbox);
+                }
+                if let Some((t, _)) = &b.tag {
+                    shape_boxes.push(t.bbox);
+                }
+            }
+            TargetGeom::Tags(t) => shape_boxes.push(t.bbox),
+        }
+        let empty = Bbox {
             x0: f32::INFINITY,
             y0: f32::INFINITY,
             x1: f32::NEG_INFINITY,
             y1: f32::NEG_INFINITY,
         };
-        for o in above.iter().chain(&below) {
-            shapes_bbox = shapes_bbox.union(o.bbox);
-        }
-        match &target {
-            TargetGeom::Bag(b) => {
-                shapes_bbox = shapes_bbox.union(b.bbox).union(b.cord_bbox);
-                if let Some((t, _)) = &b.tag {
-                    shapes_bbox = shapes_bbox.union(t.bbox);
-                }
-            }
-            TargetGeom::Tags(t) => shapes_bbox = shapes_bbox.union(t.bbox),
-        }
+        let shapes_bbox = shape_boxes
+            .iter()
+            .chain(&bag_bbox)
+            .fold(empty, |u, b| u.union(*b));
         Ok(Self {
             params: params.clone(),
             table,
@@ -840,6 +926,8 @@ impl Scene {
             above,
             below,
             shapes_bbox,
+            shape_boxes,
+            bag_bbox,
             shadow,
             ambient: l.ambient.max(0.0),
             directional: l.directional.max(0.0),
@@ -980,10 +1068,7 @@ impl Scene {
                     // Beyond the cord's box by more than fp the string is
                     // farther than fp: neither hit nor near an edge.
                     if b.cord_bbox.contains(x, y, fp) {
-                        let mut d2 = f32::INFINITY;
-                        for w in b.string.windows(2) {
-                            d2 = d2.min(dist2_segment(x, y, w[0], w[1]));
-                        }
+                        let d2 = b.segments.dist2_min(x, y);
                         let sd = d2.sqrt() - 0.0003;
                         near = near.min(sd.abs());
                         if sd < 0.0 {
@@ -1077,6 +1162,9 @@ impl Scene {
             detail: &self.detail,
             detail_r: &self.detail_r,
             shadow: self.shadow.as_ref(),
+            shapes_bbox: self.shapes_bbox,
+            shape_boxes: &self.shape_boxes,
+            bag_bbox: self.bag_bbox,
             splat: TableSplat {
                 ks: std::array::from_fn(|level| [self.table_texel_per_m / (1 << level) as f32; 8]),
                 table_m: std::array::from_fn(|level| tex_masks(&self.table[level])),
@@ -1206,9 +1294,10 @@ pub struct Renderer {
     /// The centre rays' x and y again, contiguous (for SIMD loads).
     rx: Vec<f32>,
     ry: Vec<f32>,
-    acc: Vec<[f32; 3]>,
-    /// One row of linear RGB.
-    row: Vec<[f32; 3]>,
+    /// Motion-blur accumulator, each row planar as `row`.
+    acc: Vec<f32>,
+    /// One row of linear RGB, planar: W red values, W green, W blue.
+    row: Vec<f32>,
     lut: Vec<u8>,
     /// The same table as 32-bit entries, for SIMD gathers.
     lut32: Vec<i32>,
@@ -1217,7 +1306,7 @@ pub struct Renderer {
     simd: bool,
     /// One row scratch buffer per extra render thread (empty: render on
     /// the calling thread only).
-    spare_rows: Vec<Vec<[f32; 3]>>,
+    spare_rows: Vec<Vec<f32>>,
 }
 
 /// The sensor stage: vignetting, noise, sRGB response, for one frame.
@@ -1258,16 +1347,20 @@ impl Finish<'_> {
         }
     }
 
-    /// A row of pixels starting at image index `base`.
-    fn row(&self, base: usize, rgb: &[[f32; 3]], r2: &[f32], out: &mut [u8]) {
+    /// A row of pixels starting at image index `base`; `rgb` holds the
+    /// row's R values, then its G, then its B (planar, see [`put`]).
+    fn row(&self, base: usize, rgb: &[f32], r2: &[f32], out: &mut [u8]) {
+        let n = r2.len();
+        assert!(rgb.len() == 3 * n && out.len() == 3 * n);
         let mut i0 = 0;
         #[cfg(target_arch = "x86_64")]
         if self.simd && std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: AVX2 detected just above; `r2` and `out` match `rgb`.
+            // SAFETY: AVX2 detected just above; `rgb` and `out` match `r2`.
             i0 = unsafe { super::simd::finish_row(self, base, rgb, r2, out) };
         }
-        for i in i0..rgb.len() {
-            self.pixel(base + i, rgb[i], r2[i], &mut out[3 * i..3 * i + 3]);
+        for i in i0..n {
+            let c = [rgb[i], rgb[n + i], rgb[2 * n + i]];
+            self.pixel(base + i, c, r2[i], &mut out[3 * i..3 * i + 3]);
         }
     }
 }
@@ -1331,8 +1424,8 @@ impl Renderer {
             rx,
             ry,
             r2: r2s,
-            acc: vec![[0.0; 3]; w * h],
-            row: vec![[0.0; 3]; w],
+            acc: vec![0.0; 3 * w * h],
+            row: vec![0.0; 3 * w],
             lut: srgb_lut(),
             lut32: srgb_lut().into_iter().map(i32::from).collect(),
             simd: true,
@@ -1444,7 +1537,7 @@ impl Renderer {
     pub fn set_threads(&mut self, n: usize) {
         let w = self.model.intrinsics.width as usize;
         self.spare_rows
-            .resize_with(n.max(1) - 1, || vec![[0.0; 3]; w]);
+            .resize_with(n.max(1) - 1, || vec![0.0; 3 * w]);
     }
 
     /// How many threads [`Renderer::render`] uses.
@@ -1482,13 +1575,7 @@ impl FrameJob<'_> {
     /// `acc` (those rows' accumulator) and the one-row scratch `row`.
     /// Every pixel depends only on its own position, so any split of the
     /// rows gives the same bytes.
-    fn band(
-        &self,
-        rows: std::ops::Range<usize>,
-        row: &mut [[f32; 3]],
-        acc: &mut [[f32; 3]],
-        out: &mut [u8],
-    ) {
+    fn band(&self, rows: std::ops::Range<usize>, row: &mut [f32], acc: &mut [f32], out: &mut [u8]) {
         let w = self.k.width as usize;
         let j0 = rows.start;
         let nrows = rows.len();
@@ -1518,8 +1605,8 @@ impl FrameJob<'_> {
                 );
             }
             Some(poses) => {
-                let acc = &mut acc[..nrows * w];
-                acc.iter_mut().for_each(|a| *a = [0.0; 3]);
+                let acc = &mut acc[..3 * nrows * w];
+                acc.iter_mut().for_each(|a| *a = 0.0);
                 let wt = 1.0 / poses.len() as f32;
                 for p in poses {
                     render_pass(
@@ -1534,11 +1621,9 @@ impl FrameJob<'_> {
                         rows.clone(),
                         row,
                         |j, rgb| {
-                            let o = (j - j0) * w;
-                            for (a, c) in acc[o..o + w].iter_mut().zip(rgb) {
-                                a[0] += c[0] * wt;
-                                a[1] += c[1] * wt;
-                                a[2] += c[2] * wt;
+                            let o = 3 * (j - j0) * w;
+                            for (a, c) in acc[o..o + 3 * w].iter_mut().zip(rgb) {
+                                *a += c * wt;
                             }
                         },
                     );
@@ -1547,7 +1632,7 @@ impl FrameJob<'_> {
                     let (base, o) = ((j0 + r) * w, r * w);
                     self.fin.row(
                         base,
-                        &acc[o..o + w],
+                        &acc[3 * o..3 * (o + w)],
                         &self.r2[base..base + w],
                         &mut out[3 * o..3 * (o + w)],
                     );
@@ -1566,18 +1651,18 @@ impl FrameJob<'_> {
     /// the same bytes.
     fn threaded(
         &self,
-        row: &mut [[f32; 3]],
-        spare_rows: &mut [Vec<[f32; 3]>],
-        acc: &mut [[f32; 3]],
+        row: &mut [f32],
+        spare_rows: &mut [Vec<f32>],
+        acc: &mut [f32],
         out: &mut [u8],
     ) {
         let w = self.k.width as usize;
         let work = std::sync::Mutex::new(
             out.chunks_mut(3 * w * CHUNK_ROWS)
-                .zip(acc.chunks_mut(w * CHUNK_ROWS))
+                .zip(acc.chunks_mut(3 * w * CHUNK_ROWS))
                 .enumerate(),
         );
-        let worker = |row: &mut [[f32; 3]]| {
+        let worker = |row: &mut [f32]| {
             loop {
                 // A poisoned lock means another worker panicked; the scope
                 // re-raises that panic, so just keep the iterator going.
@@ -1600,8 +1685,17 @@ impl FrameJob<'_> {
     }
 }
 
+/// Pixel `i` of a planar row (W red values, W green, W blue) set to `c`.
+#[inline(always)]
+fn put(row: &mut [f32], i: usize, c: [f32; 3]) {
+    let w = row.len() / 3;
+    row[i] = c[0];
+    row[w + i] = c[1];
+    row[2 * w + i] = c[2];
+}
+
 /// One pass over all pixels from one pose: each row's linear RGB is built
-/// in `row` and handed to `on_row(row_index, row)`.
+/// in `row` (planar, see [`put`]) and handed to `on_row(row_index, row)`.
 ///
 /// Dispatches to a copy of [`render_pass_impl`] compiled for AVX2 where the
 /// CPU has it (floor without a branch, three-operand SIMD): the same IEEE
@@ -1618,8 +1712,8 @@ fn render_pass(
     scene: &Scene,
     pose: &Isometry3<f64>,
     rows: std::ops::Range<usize>,
-    row: &mut [[f32; 3]],
-    on_row: impl FnMut(usize, &[[f32; 3]]),
+    row: &mut [f32],
+    on_row: impl FnMut(usize, &[f32]),
 ) {
     #[cfg(target_arch = "x86_64")]
     if simd && std::arch::is_x86_feature_detected!("avx2") {
@@ -1648,8 +1742,8 @@ unsafe fn render_pass_avx2(
     scene: &Scene,
     pose: &Isometry3<f64>,
     rows: std::ops::Range<usize>,
-    row: &mut [[f32; 3]],
-    on_row: impl FnMut(usize, &[[f32; 3]]),
+    row: &mut [f32],
+    on_row: impl FnMut(usize, &[f32]),
 ) {
     render_pass_impl::<true>(
         rays, centers, corners, pix, k, scene, pose, rows, row, on_row,
@@ -1667,8 +1761,8 @@ fn render_pass_impl<const AVX2: bool>(
     scene: &Scene,
     pose: &Isometry3<f64>,
     rows: std::ops::Range<usize>,
-    row: &mut [[f32; 3]],
-    mut on_row: impl FnMut(usize, &[[f32; 3]]),
+    row: &mut [f32],
+    mut on_row: impl FnMut(usize, &[f32]),
 ) {
     let w = k.width as usize;
     #[cfg_attr(not(target_arch = "x86_64"), allow(unused_variables))]
@@ -1706,7 +1800,32 @@ fn render_pass_impl<const AVX2: bool>(
         pix,
     };
     for j in rows {
-        for i0 in (0..w).step_by(SPAN) {
+        let mut next = 0;
+        while next < w {
+            let i0 = next;
+            next += SPAN;
+            // A run of spans far from every shape: the fused table kernel.
+            #[cfg(target_arch = "x86_64")]
+            if AVX2 && cz > 0.0 && i0 + SPAN <= w {
+                let b = j * w;
+                // SAFETY: AVX2 is true only in the copy of this loop that
+                // `render_pass` runs after detecting AVX2; cz > 0.
+                let done = unsafe {
+                    super::simd::table_run(
+                        &view,
+                        bag_view.as_ref(),
+                        &hit_pose,
+                        &rx[b + i0..b + w],
+                        &ry[b + i0..b + w],
+                        row,
+                        i0,
+                    )
+                };
+                if done > 0 {
+                    next = i0 + done;
+                    continue;
+                }
+            }
             let n = SPAN.min(w - i0);
             let mut area = Bbox {
                 x0: f32::INFINITY,
@@ -1781,21 +1900,15 @@ fn render_pass_impl<const AVX2: bool>(
                 if AVX2 {
                     // SPAN is 8: one group, written straight into the row.
                     if n == 8 {
-                        let out: &mut [[f32; 3]; 8] =
-                            (&mut row[i0..i0 + 8]).try_into().expect("8 pixels");
                         // SAFETY: AVX2 is true only in the copy of this loop
                         // that `render_pass` runs after detecting AVX2.
-                        let done = unsafe { super::simd::table8(&view, &xs, &ys, &fps, out) };
-                        if !done {
-                            for (k, c) in out.iter_mut().enumerate() {
-                                *c = scene.sample_table(xs[k], ys[k], fps[k]);
-                            }
+                        if unsafe { super::simd::table8(&view, &xs, &ys, &fps, row, i0) } {
+                            k0 = 8;
                         }
-                        k0 = 8;
                     }
                 }
                 for k in k0..n {
-                    row[i0 + k] = scene.sample_table(xs[k], ys[k], fps[k]);
+                    put(row, i0 + k, scene.sample_table(xs[k], ys[k], fps[k]));
                 }
                 continue;
             }
@@ -1823,7 +1936,9 @@ fn render_pass_impl<const AVX2: bool>(
                         &mut rgb,
                     )
                 } {
-                    row[i0..i0 + 8].copy_from_slice(&rgb);
+                    for (k, c) in rgb.into_iter().enumerate() {
+                        put(row, i0 + k, c);
+                    }
                     continue;
                 }
             }
@@ -1831,12 +1946,12 @@ fn render_pass_impl<const AVX2: bool>(
                 let (x, y, fp) = (xs[k], ys[k], fps[k]);
                 let i = i0 + k;
                 if x.is_nan() {
-                    row[i] = background;
+                    put(row, i, background);
                     continue;
                 }
                 let (rgb, near) = scene.sample(x, y, fp);
                 if near >= fp {
-                    row[i] = rgb;
+                    put(row, i, rgb);
                     continue;
                 }
                 // Near an edge: 4 × 4 supersampling with rays interpolated
@@ -1936,7 +2051,7 @@ fn render_pass_impl<const AVX2: bool>(
                     sum[1] += col[1];
                     sum[2] += col[2];
                 }
-                row[i] = scale3(sum, 1.0 / 16.0);
+                put(row, i, scale3(sum, 1.0 / 16.0));
             }
         }
         on_row(j, row);

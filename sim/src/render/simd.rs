@@ -5,15 +5,15 @@
 //! This kernel evaluates exactly the operations of the scalar
 //! `Scene::sample_table` — same IEEE operations in the same order, no fused
 //! multiply-adds — so its pixels are bit-identical to the scalar path (a
-//! unit test checks that). Lanes that the kernel does not cover (mixed mip
-//! levels or grain in one group, coordinates beyond `i32` texel range) are
+//! unit test checks that). Groups that the kernel does not cover (mixed mip
+//! levels in one group, coordinates beyond `i32` texel range) are
 //! reported back and rendered by the scalar code.
 
 #![cfg(target_arch = "x86_64")]
 
 use std::arch::x86_64::*;
 
-use super::raster::{Finish, TableView};
+use super::raster::{AO_REACH, Bbox, Finish, TableView};
 use super::texture::Texture;
 
 /// Eight lanes of a precomputed splat (a load the compiler can fold into
@@ -156,10 +156,13 @@ fn clamp01(x: __m256) -> __m256 {
 }
 
 /// Table albedo at eight table points, as `Scene::table_albedo`; `None`
-/// where the group needs the scalar path.
+/// where the group needs the scalar path. `SITE` only makes each caller
+/// its own copy, which LLVM then inlines (a single call site), keeping
+/// the per-frame constants of a caller's loop in registers
+/// (`#[inline(always)]` is not allowed with `#[target_feature]`).
 #[inline]
 #[target_feature(enable = "avx2")]
-unsafe fn table_albedo8(
+unsafe fn table_albedo8<const SITE: u8>(
     t: &TableView<'_>,
     x: __m256,
     y: __m256,
@@ -180,10 +183,9 @@ unsafe fn table_albedo8(
             (0, 0) => 2,
             _ => return None,
         };
-        let grain = _mm256_movemask_ps(_mm256_cmp_ps(fp, _mm256_set1_ps(0.0006), _CMP_LT_OQ));
-        if grain != 0 && grain != 0xFF {
-            return None;
-        }
+        // Lanes with the fine grain (fp < 0.0006); a group may mix them.
+        let gm = _mm256_cmp_ps(fp, _mm256_set1_ps(0.0006), _CMP_LT_OQ);
+        let grain = _mm256_movemask_ps(gm);
         // texel_per_m / 2^level, cos and sin of the grain angle.
         let (c, s) = (ld(&sp.rot[0]), ld(&sp.rot[1]));
         let u = _mm256_add_ps(_mm256_mul_ps(c, x), _mm256_mul_ps(s, y));
@@ -200,12 +202,15 @@ unsafe fn table_albedo8(
         );
         let gx = _mm256_mul_ps(x, _mm256_set1_ps(8000.0));
         let gy = _mm256_mul_ps(y, _mm256_set1_ps(8000.0));
-        let far = if grain == 0xFF {
+        let far = if grain != 0 {
             _mm256_or_ps(
                 far,
-                _mm256_or_ps(
-                    _mm256_cmp_ps(abs(gx), lim, _CMP_NLT_UQ),
-                    _mm256_cmp_ps(abs(gy), lim, _CMP_NLT_UQ),
+                _mm256_and_ps(
+                    gm,
+                    _mm256_or_ps(
+                        _mm256_cmp_ps(abs(gx), lim, _CMP_NLT_UQ),
+                        _mm256_cmp_ps(abs(gy), lim, _CMP_NLT_UQ),
+                    ),
                 ),
             )
         } else {
@@ -217,9 +222,10 @@ unsafe fn table_albedo8(
         let tex = &t.table[level];
         let mut alb =
             sample_wrap_from::<3, 4>(&sp.table_m[level], tex.data.as_ptr() as *const i32, tu, tv);
-        if grain == 0xFF {
+        if grain != 0 {
             // The grain's first channel as bytes: a quarter of the cache
-            // footprint, the same texel values.
+            // footprint, the same texel values. (Lanes without grain gather
+            // too: masked coordinates stay inside the texture.)
             debug_assert!(t.detail_r.len() >= t.detail.data.len() + 3);
             let [d] =
                 sample_wrap_from::<1, 1>(&sp.detail_m, t.detail_r.as_ptr() as *const i32, gx, gy);
@@ -228,7 +234,11 @@ unsafe fn table_albedo8(
                 _mm256_mul_ps(ld(&sp.detail_gain), _mm256_sub_ps(d, _mm256_set1_ps(0.5))),
             );
             for a in &mut alb {
-                *a = _mm256_mul_ps(*a, f);
+                *a = if grain == 0xFF {
+                    _mm256_mul_ps(*a, f)
+                } else {
+                    _mm256_blendv_ps(*a, _mm256_mul_ps(*a, f), gm)
+                };
             }
         }
         Some(alb)
@@ -305,14 +315,20 @@ fn light8(t: &TableView<'_>, x: __m256, y: __m256) -> __m256 {
     _mm256_mul_ps(_mm256_add_ps(ld(&sp.ambient), dir), hot)
 }
 
-/// `alb × gain × e` per channel, stored to eight RGB triples.
+/// `alb × gain × e` per channel.
 #[inline]
 #[target_feature(enable = "avx2")]
-fn store_lit(t: &TableView<'_>, alb: [__m256; 3], e: __m256, out: &mut [[f32; 3]; 8]) {
-    let c: [__m256; 3] = std::array::from_fn(|k| {
+fn lit(t: &TableView<'_>, alb: [__m256; 3], e: __m256) -> [__m256; 3] {
+    std::array::from_fn(|k| {
         let l = _mm256_mul_ps(ld(&t.splat.gain[k]), e);
         _mm256_mul_ps(alb[k], l)
-    });
+    })
+}
+
+/// R, G, B lanes stored to eight RGB triples.
+#[inline]
+#[target_feature(enable = "avx2")]
+fn store_triples(c: [__m256; 3], out: &mut [[f32; 3]; 8]) {
     let v = interleave3(c);
     let p = out.as_mut_ptr() as *mut f32;
     // SAFETY: `out` holds 24 contiguous floats.
@@ -323,44 +339,24 @@ fn store_lit(t: &TableView<'_>, alb: [__m256; 3], e: __m256, out: &mut [[f32; 3]
     }
 }
 
-/// Eight RGB triples (24 consecutive floats in three vectors) split into
-/// their R, G and B lanes: pure data movement.
+/// R, G, B lanes stored as pixels `i..i + 8` of a planar row (W red
+/// values, W green, W blue).
 #[inline]
 #[target_feature(enable = "avx2")]
-fn deinterleave3(v: [__m256; 3]) -> [__m256; 3] {
-    // Channel c of pixel q sits at float 3q + c: vector (3q + c) / 8, lane
-    // (3q + c) % 8. Per channel, permute each vector so its elements land
-    // in their pixel's lane, then blend the three.
-    let idx = |c: usize, src: usize| {
-        let mut a = [0i32; 8];
-        for (q, v) in a.iter_mut().enumerate() {
-            let f = 3 * q + c;
-            if f / 8 == src {
-                *v = (f % 8) as i32;
-            }
-        }
-        // SAFETY: `a` holds eight i32.
-        unsafe { _mm256_loadu_si256(a.as_ptr() as *const __m256i) }
-    };
-    macro_rules! chan {
-        ($c:expr, $m0:expr, $m1:expr) => {{
-            let a = _mm256_permutevar8x32_ps(v[0], idx($c, 0));
-            let b = _mm256_permutevar8x32_ps(v[1], idx($c, 1));
-            let d = _mm256_permutevar8x32_ps(v[2], idx($c, 2));
-            _mm256_blend_ps::<$m1>(_mm256_blend_ps::<$m0>(a, b), d)
-        }};
+fn store_planar(c: [__m256; 3], row: &mut [f32], i: usize) {
+    let w = row.len() / 3;
+    assert!(i + 8 <= w);
+    let p = row.as_mut_ptr();
+    // SAFETY: i + 8 <= w, so each channel's 8 floats lie within `row`.
+    unsafe {
+        _mm256_storeu_ps(p.add(i), c[0]);
+        _mm256_storeu_ps(p.add(w + i), c[1]);
+        _mm256_storeu_ps(p.add(2 * w + i), c[2]);
     }
-    // Pixels (lanes) taken from vector 1 (mask m0) and vector 2 (mask m1):
-    // R (floats 0, 3, …, 21): 3..=5 and 6, 7; G (1, 4, …, 22): 3, 4 and
-    // 5..=7; B (2, 5, …, 23): 2..=4 and 5..=7.
-    [
-        chan!(0, 0b0011_1000, 0b1100_0000),
-        chan!(1, 0b0001_1000, 0b1110_0000),
-        chan!(2, 0b0001_1100, 0b1110_0000),
-    ]
 }
 
-/// The inverse of [`deinterleave3`]: R, G, B lanes to eight triples.
+/// R, G, B lanes to eight RGB triples (24 consecutive floats in three
+/// vectors): pure data movement.
 #[inline]
 #[target_feature(enable = "avx2")]
 fn interleave3(c: [__m256; 3]) -> [__m256; 3] {
@@ -394,8 +390,9 @@ fn interleave3(c: [__m256; 3]) -> [__m256; 3] {
 }
 
 /// Linear RGB of the table (albedo × light) at eight table points, as the
-/// scalar `Scene::sample_table`. Returns false, writing nothing, where the
-/// group needs the scalar path.
+/// scalar `Scene::sample_table`, stored as pixels `i..i + 8` of the planar
+/// `row`. Returns false, writing nothing, where the group needs the scalar
+/// path.
 ///
 /// # Safety
 /// The CPU must support AVX2.
@@ -406,16 +403,17 @@ pub(crate) unsafe fn table8(
     xs: &[f32; 8],
     ys: &[f32; 8],
     fps: &[f32; 8],
-    out: &mut [[f32; 3]; 8],
+    row: &mut [f32],
+    i: usize,
 ) -> bool {
     unsafe {
         let x = _mm256_loadu_ps(xs.as_ptr());
         let y = _mm256_loadu_ps(ys.as_ptr());
         let fp = _mm256_loadu_ps(fps.as_ptr());
-        let Some(alb) = table_albedo8(t, x, y, fp) else {
+        let Some(alb) = table_albedo8::<0>(t, x, y, fp) else {
             return false;
         };
-        store_lit(t, alb, light8(t, x, y), out);
+        store_planar(lit(t, alb, light8(t, x, y)), row, i);
         true
     }
 }
@@ -501,6 +499,32 @@ pub(crate) unsafe fn bag8(
         let x = _mm256_loadu_ps(xs.as_ptr());
         let y = _mm256_loadu_ps(ys.as_ptr());
         let fp = _mm256_loadu_ps(fps.as_ptr());
+        let Some(c) = bag_lanes::<10>(t, b, ring_ok, mixed, x, y, fp) else {
+            return false;
+        };
+        store_triples(c, out);
+        true
+    }
+}
+
+/// [`bag8`] on lanes in registers, returning the R, G, B lanes (`None`:
+/// false). `SITE` gives each caller its own copy (see [`table_albedo8`]).
+///
+/// # Safety
+/// The CPU must support AVX2.
+#[inline]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn bag_lanes<const SITE: u8>(
+    t: &TableView<'_>,
+    b: &BagView<'_>,
+    ring_ok: bool,
+    mixed: bool,
+    x: __m256,
+    y: __m256,
+    fp: __m256,
+) -> Option<[__m256; 3]> {
+    unsafe {
         let [fcx, fcy, fc, fs] = b.frame.map(|v| _mm256_set1_ps(v));
         let (dx, dy) = (_mm256_sub_ps(x, fcx), _mm256_sub_ps(y, fcy));
         let lx = _mm256_add_ps(_mm256_mul_ps(fc, dx), _mm256_mul_ps(fs, dy));
@@ -525,7 +549,7 @@ pub(crate) unsafe fn bag8(
         let (take_in, take_out) = if mixed {
             // Sub-samples of an outline pixel: each lane is bag or ring.
             if !ring_ok {
-                return false;
+                return None;
             }
             let m = _mm256_movemask_ps(inside);
             (m != 0, m != 0xFF)
@@ -538,12 +562,10 @@ pub(crate) unsafe fn bag8(
             } else if ring_ok && _mm256_movemask_ps(_mm256_cmp_ps(sd, fp, _CMP_GE_OQ)) == 0xFF {
                 (false, true)
             } else {
-                return false;
+                return None;
             }
         };
-        let Some(tab) = table_albedo8(t, x, y, fp) else {
-            return false;
-        };
+        let tab = table_albedo8::<SITE>(t, x, y, fp)?;
         let one = _mm256_set1_ps(1.0);
         let col_out = if take_out {
             // Contact shadow where the bag's box (widened by fp) holds the point.
@@ -618,8 +640,7 @@ pub(crate) unsafe fn bag8(
         } else {
             col_out
         };
-        store_lit(t, col, light8(t, x, y), out);
-        true
+        Some(lit(t, col, light8(t, x, y)))
     }
 }
 
@@ -628,25 +649,30 @@ pub(crate) unsafe fn bag8(
 /// One call per row lets the compiler keep the per-frame constants in
 /// registers across the groups instead of re-broadcasting them per group.
 ///
+/// `rgb` is planar: the row's R values, then its G, then its B.
+///
 /// # Safety
-/// The CPU must support AVX2; `r2` holds as many entries as `rgb`, `out`
-/// three bytes per entry.
+/// The CPU must support AVX2; `rgb` holds three floats per entry of `r2`,
+/// `out` three bytes.
 #[target_feature(enable = "avx2")]
 pub(crate) unsafe fn finish_row(
     f: &Finish<'_>,
     base: usize,
-    rgb: &[[f32; 3]],
+    rgb: &[f32],
     r2: &[f32],
     out: &mut [u8],
 ) -> usize {
+    let n = r2.len();
+    let (r, gb) = rgb.split_at(n);
+    let (g, b) = gb.split_at(n);
     let mut i0 = 0;
-    while i0 + 8 <= rgb.len() {
+    while i0 + 8 <= n {
         // SAFETY: AVX2 as the caller promises; the slices hold 8 entries.
         unsafe {
             finish8(
                 f,
                 base + i0,
-                &rgb[i0..i0 + 8],
+                [&r[i0..i0 + 8], &g[i0..i0 + 8], &b[i0..i0 + 8]],
                 &r2[i0..i0 + 8],
                 &mut out[3 * i0..3 * i0 + 24],
             )
@@ -660,11 +686,12 @@ pub(crate) unsafe fn finish_row(
 /// `base`, as the scalar `Finish::pixel` (bit-identical).
 ///
 /// # Safety
-/// The CPU must support AVX2; `rgb` and `r2` hold 8 entries, `out` 24 bytes.
+/// The CPU must support AVX2; `rgb` (R, G and B values) and `r2` hold 8
+/// entries, `out` 24 bytes.
 #[inline]
 #[target_feature(enable = "avx2")]
-unsafe fn finish8(f: &Finish<'_>, base: usize, rgb: &[[f32; 3]], r2: &[f32], out: &mut [u8]) {
-    assert!(rgb.len() >= 8 && r2.len() >= 8 && out.len() >= 24);
+unsafe fn finish8(f: &Finish<'_>, base: usize, rgb: [&[f32]; 3], r2: &[f32], out: &mut [u8]) {
+    assert!(rgb.iter().all(|c| c.len() >= 8) && r2.len() >= 8 && out.len() >= 24);
     unsafe {
         // hash64(seed ^ index) for the eight pixels, two vectors of four
         // 64-bit lanes, then split into low and high 32-bit halves.
@@ -713,13 +740,8 @@ unsafe fn finish8(f: &Finish<'_>, base: usize, rgb: &[[f32; 3]], r2: &[f32], out
             ),
             zero,
         );
-        let p = rgb.as_ptr() as *const f32;
-        // `rgb` holds at least 8 triples: 24 contiguous floats.
-        let c = deinterleave3([
-            _mm256_loadu_ps(p),
-            _mm256_loadu_ps(p.add(8)),
-            _mm256_loadu_ps(p.add(16)),
-        ]);
+        // Each channel holds at least 8 floats (asserted above).
+        let c = rgb.map(|c| _mm256_loadu_ps(c.as_ptr()));
         let lum = _mm256_mul_ps(
             _mm256_add_ps(
                 _mm256_add_ps(
@@ -806,30 +828,7 @@ pub(crate) unsafe fn hit8(
     unsafe {
         let x = _mm256_loadu_ps(rx.as_ptr());
         let y = _mm256_loadu_ps(ry.as_ptr());
-        let m = |r: usize| {
-            _mm256_add_ps(
-                _mm256_add_ps(
-                    _mm256_mul_ps(_mm256_set1_ps(p.rm[r][0]), x),
-                    _mm256_mul_ps(_mm256_set1_ps(p.rm[r][1]), y),
-                ),
-                _mm256_set1_ps(p.rm[r][2]),
-            )
-        };
-        let (dx, dy, dz) = (m(0), m(1), m(2));
-        // The scalar test is `dz >= -1e-6` → miss; NaN counts as a hit there.
-        let hitm = _mm256_cmp_ps(dz, _mm256_set1_ps(-1e-6), _CMP_NGE_UQ);
-        let s = _mm256_div_ps(_mm256_set1_ps(-p.c[2]), dz);
-        let hx = _mm256_add_ps(_mm256_set1_ps(p.c[0]), _mm256_mul_ps(s, dx));
-        let hy = _mm256_add_ps(_mm256_set1_ps(p.c[1]), _mm256_mul_ps(s, dy));
-        let len2 = _mm256_add_ps(
-            _mm256_add_ps(_mm256_mul_ps(x, x), _mm256_mul_ps(y, y)),
-            _mm256_set1_ps(1.0),
-        );
-        let neg_dz = _mm256_xor_ps(dz, _mm256_set1_ps(-0.0));
-        let fp = _mm256_div_ps(
-            _mm256_mul_ps(_mm256_mul_ps(s, _mm256_set1_ps(p.pix)), len2),
-            neg_dz,
-        );
+        let (hitm, hx, hy, fp) = hit_lanes(p, x, y);
         let nan = _mm256_set1_ps(f32::NAN);
         _mm256_storeu_ps(xs.as_mut_ptr(), _mm256_blendv_ps(nan, hx, hitm));
         _mm256_storeu_ps(ys.as_mut_ptr(), _mm256_blendv_ps(nan, hy, hitm));
@@ -858,6 +857,138 @@ pub(crate) unsafe fn hit8(
             hmax(hi_f),
         )
     }
+}
+
+/// The table hits of eight rays (x, y, 1), as the scalar `hit` closure:
+/// the mask of lanes that hit, their table points and footprints (those
+/// lanes only are meaningful).
+#[inline]
+#[target_feature(enable = "avx2")]
+fn hit_lanes(p: &HitPose, x: __m256, y: __m256) -> (__m256, __m256, __m256, __m256) {
+    let m = |r: usize| {
+        _mm256_add_ps(
+            _mm256_add_ps(
+                _mm256_mul_ps(_mm256_set1_ps(p.rm[r][0]), x),
+                _mm256_mul_ps(_mm256_set1_ps(p.rm[r][1]), y),
+            ),
+            _mm256_set1_ps(p.rm[r][2]),
+        )
+    };
+    let (dx, dy, dz) = (m(0), m(1), m(2));
+    // The scalar test is `dz >= -1e-6` → miss; NaN counts as a hit there.
+    let hitm = _mm256_cmp_ps(dz, _mm256_set1_ps(-1e-6), _CMP_NGE_UQ);
+    let s = _mm256_div_ps(_mm256_set1_ps(-p.c[2]), dz);
+    let hx = _mm256_add_ps(_mm256_set1_ps(p.c[0]), _mm256_mul_ps(s, dx));
+    let hy = _mm256_add_ps(_mm256_set1_ps(p.c[1]), _mm256_mul_ps(s, dy));
+    let len2 = _mm256_add_ps(
+        _mm256_add_ps(_mm256_mul_ps(x, x), _mm256_mul_ps(y, y)),
+        _mm256_set1_ps(1.0),
+    );
+    let neg_dz = _mm256_xor_ps(dz, _mm256_set1_ps(-0.0));
+    let fp = _mm256_div_ps(
+        _mm256_mul_ps(_mm256_mul_ps(s, _mm256_set1_ps(p.pix)), len2),
+        neg_dz,
+    );
+    (hitm, hx, hy, fp)
+}
+
+/// The table-only path for a run of whole groups of eight pixels at the
+/// start of `row` (rays `rx`, `ry`, as many as `row`): hits as [`hit8`],
+/// then [`table8`] while every lane of a group hits the table and lies
+/// outside the scene's shapes box, or else outside each of the boxes it is
+/// the union of, widened by its own footprint plus the contact-shadow
+/// reach. Such a point is outside every shape's box as `Scene::albedo`
+/// tests it (float subtraction rounds monotonically; inside the string's
+/// box only the tag's and the cord's matter, both in the list), so
+/// `Scene::sample` there is exactly the table's colour with no edge near:
+/// the pixels equal the scalar path's. A group outside every box but the
+/// tea bag's (`bag`, present for a tea-bag scene) takes [`bag8`]'s kernel
+/// with the ring allowed, as the per-span code would: per lane nothing
+/// lies above the bag, and no string, tag or distractor is within reach.
+/// Stops at the first group that does not qualify (or needs the scalar
+/// code) and returns how many pixels it wrote, a multiple of 8; the
+/// caller renders the rest.
+///
+/// One call per run keeps the constants in registers and skips the
+/// per-span bounding box reductions and tests.
+///
+/// # Safety
+/// The CPU must support AVX2; the camera is above the table (`p.c[2] > 0`).
+#[target_feature(enable = "avx2")]
+pub(crate) unsafe fn table_run(
+    t: &TableView<'_>,
+    bag: Option<&BagView<'_>>,
+    p: &HitPose,
+    rx: &[f32],
+    ry: &[f32],
+    row: &mut [f32],
+    i0: usize,
+) -> usize {
+    let n = (row.len() / 3)
+        .saturating_sub(i0)
+        .min(rx.len())
+        .min(ry.len());
+    let reach = _mm256_set1_ps(AO_REACH);
+    let mut done = 0;
+    while done + 8 <= n {
+        // SAFETY: `done + 8 <= n`: eight rays at `done` in both slices.
+        let (x, y) = unsafe {
+            (
+                _mm256_loadu_ps(rx.as_ptr().add(done)),
+                _mm256_loadu_ps(ry.as_ptr().add(done)),
+            )
+        };
+        let (hitm, hx, hy, fp) = hit_lanes(p, x, y);
+        if _mm256_movemask_ps(hitm) != 0xFF {
+            break;
+        }
+        // `Bbox::contains(x, y, fp + AO_REACH)` per lane: of the shapes'
+        // union box, and where a lane is in that, of each shape's box.
+        let m = _mm256_add_ps(fp, reach);
+        let inside = |bb: &Bbox| {
+            _mm256_and_ps(
+                _mm256_and_ps(
+                    _mm256_cmp_ps(hx, _mm256_sub_ps(_mm256_set1_ps(bb.x0), m), _CMP_GT_OQ),
+                    _mm256_cmp_ps(hx, _mm256_add_ps(_mm256_set1_ps(bb.x1), m), _CMP_LT_OQ),
+                ),
+                _mm256_and_ps(
+                    _mm256_cmp_ps(hy, _mm256_sub_ps(_mm256_set1_ps(bb.y0), m), _CMP_GT_OQ),
+                    _mm256_cmp_ps(hy, _mm256_add_ps(_mm256_set1_ps(bb.y1), m), _CMP_LT_OQ),
+                ),
+            )
+        };
+        if _mm256_movemask_ps(inside(&t.shapes_bbox)) != 0 {
+            if t.shape_boxes
+                .iter()
+                .any(|b| _mm256_movemask_ps(inside(b)) != 0)
+            {
+                break;
+            }
+            if let Some(bb) = &t.bag_bbox
+                && _mm256_movemask_ps(inside(bb)) != 0
+            {
+                // Near the tea bag only: its kernel, as the per-span code
+                // runs it there (nothing above, ring allowed: no string,
+                // tag or distractor within reach of any lane).
+                // SAFETY: AVX2 as the caller promises.
+                let Some(c) =
+                    bag.and_then(|b| unsafe { bag_lanes::<11>(t, b, true, false, hx, hy, fp) })
+                else {
+                    break;
+                };
+                store_planar(c, row, i0 + done);
+                done += 8;
+                continue;
+            }
+        }
+        // SAFETY: AVX2 as the caller promises.
+        let Some(alb) = (unsafe { table_albedo8::<2>(t, hx, hy, fp) }) else {
+            break;
+        };
+        store_planar(lit(t, alb, light8(t, hx, hy)), row, i0 + done);
+        done += 8;
+    }
+    done
 }
 
 /// 64-bit wrapping multiply by a constant, per lane (AVX2 has only
