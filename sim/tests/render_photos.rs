@@ -160,3 +160,39 @@ fn a_missing_photo_is_an_error_naming_field_and_file() {
         .to_string();
     assert!(e.contains("table.photo.size_m"), "{e}");
 }
+
+#[test]
+fn photo_scenes_render_the_same_on_every_path() {
+    // The SIMD table kernels and the scalar path, one or two threads, give
+    // the same bytes for a photo table (a 1024² texture, twice the
+    // procedural one) and photo prints, at both resolutions.
+    let bank = bank();
+    let mut p = SceneParams::random(8, &Ranges::cluttered());
+    p.add_photos(
+        8,
+        &bank.names(),
+        &PhotoMix {
+            table: 1.0,
+            distractor: 1.0,
+            extra: 2,
+            extra_above: 0.5,
+        },
+    );
+    let scene = Scene::with_photos(&p, Some(&bank)).unwrap();
+    let c = p.bag().unwrap().center;
+    let pose = look_at_pose([c[0], c[1], 0.0], 0.2, 0.3, 2.9, 0.2);
+    for k in [Intrinsics::zed_mini_320x180(), Intrinsics::zed_mini_720p()] {
+        let mut frames = Vec::new();
+        for (threads, simd) in [(1, true), (1, false), (2, true)] {
+            let mut r = Renderer::new(k, Distortion::default()).unwrap();
+            r.set_threads(threads);
+            r.set_simd(simd);
+            let mut buf = vec![0u8; 3 * k.width as usize * k.height as usize];
+            r.render(&scene, &pose, &FrameOptions::default(), &mut buf)
+                .unwrap();
+            frames.push(buf);
+        }
+        assert!(frames[0] == frames[1], "{}: SIMD != scalar", k.width);
+        assert!(frames[0] == frames[2], "{}: 2 threads != 1", k.width);
+    }
+}
