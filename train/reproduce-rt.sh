@@ -28,7 +28,7 @@ S1=${S1:-11000}
 S2=${S2:-7090}
 S3=${S3:-5800}
 S4=${S4:-12404}
-S5=${S5:-13968}
+S5=${S5:-15968}
 G="$W/g11,$W/g12,$W/g13,$W/g14"
 mkdir -p "$W"
 cargo build -q --release -p ibvs-sim --example train_dataset
