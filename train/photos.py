@@ -23,7 +23,6 @@ import hashlib
 import os
 import random
 
-import numpy as np
 from PIL import Image
 
 SIDE = 512
@@ -102,9 +101,3 @@ def build(out: str, sources: list[str] | None = None, crops: int = 3, seed: int 
             written.append(name)
     return {"out": out, "sources": sources, "photos": len(photos), "files": len(written), "seed": seed}
 
-
-def stats(out: str) -> dict:
-    """Mean and spread of the bank's pixel values (a quick sanity check)."""
-    arr = [np.asarray(Image.open(os.path.join(out, f)).convert("RGB"), np.float32) for f in sorted(os.listdir(out)) if f.endswith(".png")]
-    a = np.stack(arr)
-    return {"n": len(arr), "mean": float(a.mean()), "std": float(a.std())}

@@ -29,8 +29,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use ibvs_sim::render::testset::{self, MotionSpec, PoseSpec, TestImage};
 use ibvs_sim::render::{
-    Distortion, Intrinsics, PhotoBank, PhotoMix, RENDERER_VERSION, Renderer, Scene, SceneParams,
-    look_at_pose,
+    Intrinsics, PhotoBank, PhotoMix, RENDERER_VERSION, Scene, SceneParams, look_at_pose,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -210,12 +209,9 @@ fn render(
     let Some(bank) = bank else {
         return Ok((testset::render_test_image(t, buf)?, String::new()));
     };
-    let k = t.intrinsics.unwrap_or_else(Intrinsics::zed_mini_320x180);
     let mut p = t.scene_params();
     p.add_photos(t.seed, &bank.names(), &PhotoMix::default());
-    let scene = Scene::with_photos(&p, Some(bank))?;
-    let mut r = Renderer::new(k, Distortion::default())?;
-    let gt = r.render(&scene, &t.pose(), &t.frame_options(), buf)?;
+    let gt = testset::render_test_scene(t, &Scene::with_photos(&p, Some(bank))?, buf)?;
     let table = p.table.photo.as_ref().map_or("", |r| r.name.as_str());
     let dist: Vec<&str> = p
         .distractors

@@ -225,10 +225,20 @@ impl TestImage {
 
 /// Render one test image into `buf` (W × H × 3) and return its ground truth.
 pub fn render_test_image(t: &TestImage, buf: &mut [u8]) -> Result<GroundTruth, RenderError> {
+    render_test_scene(t, &Scene::new(&t.scene_params())?, buf)
+}
+
+/// Render test image `t`'s camera, pose and frame options with `scene`
+/// instead of the one its seed gives (e.g. those parameters with photos
+/// added, compiled by `Scene::with_photos`).
+pub fn render_test_scene(
+    t: &TestImage,
+    scene: &Scene,
+    buf: &mut [u8],
+) -> Result<GroundTruth, RenderError> {
     let k = t.intrinsics.unwrap_or_else(Intrinsics::zed_mini_320x180);
     let mut r = Renderer::new(k, Distortion::default())?;
-    let scene = Scene::new(&t.scene_params())?;
-    r.render(&scene, &t.pose(), &t.frame_options(), buf)
+    r.render(scene, &t.pose(), &t.frame_options(), buf)
 }
 
 /// Ground truth of a test image without rendering (visibility ignores
