@@ -71,6 +71,17 @@ pub(super) struct Bbox {
 }
 
 impl Bbox {
+    /// Holds nothing, and is the identity of [`Bbox::union`].
+    const EMPTY: Bbox = Bbox {
+        x0: f32::INFINITY,
+        y0: f32::INFINITY,
+        x1: f32::NEG_INFINITY,
+        y1: f32::NEG_INFINITY,
+    };
+    /// Whether the box spans any x at all ([`Bbox::EMPTY`] does not).
+    fn spans(&self) -> bool {
+        self.x0 <= self.x1
+    }
     fn around(center: [f32; 2], radius: f32) -> Self {
         Self {
             x0: center[0] - radius,
@@ -779,12 +790,7 @@ impl Scene {
                     string_bbox,
                     seg_bboxes,
                     // No string: an empty box (nothing is inside it).
-                    cord_bbox: cord_bbox.unwrap_or(Bbox {
-                        x0: f32::INFINITY,
-                        y0: f32::INFINITY,
-                        x1: f32::NEG_INFINITY,
-                        y1: f32::NEG_INFINITY,
-                    }),
+                    cord_bbox: cord_bbox.unwrap_or(Bbox::EMPTY),
                     string_color: scale3(b.paper, 0.95),
                     tag,
                 }))
@@ -888,7 +894,7 @@ impl Scene {
         match &target {
             TargetGeom::Bag(b) => {
                 bag_bbox = Some(b.bbox);
-                if b.cord_bbox.x0 <= b.cord_bbox.x1 {
+                if b.cord_bbox.spans() {
                     shape_boxes.push(b.cord_bbox);
                 }
                 if let Some((t, _)) = &b.tag {
@@ -897,16 +903,10 @@ impl Scene {
             }
             TargetGeom::Tags(t) => shape_boxes.push(t.bbox),
         }
-        let empty = Bbox {
-            x0: f32::INFINITY,
-            y0: f32::INFINITY,
-            x1: f32::NEG_INFINITY,
-            y1: f32::NEG_INFINITY,
-        };
         let shapes_bbox = shape_boxes
             .iter()
             .chain(&bag_bbox)
-            .fold(empty, |u, b| u.union(*b));
+            .fold(Bbox::EMPTY, |u, b| u.union(*b));
         Ok(Self {
             params: params.clone(),
             table,
@@ -1827,12 +1827,7 @@ fn render_pass_impl<const AVX2: bool>(
                 }
             }
             let n = SPAN.min(w - i0);
-            let mut area = Bbox {
-                x0: f32::INFINITY,
-                y0: f32::INFINITY,
-                x1: f32::NEG_INFINITY,
-                y1: f32::NEG_INFINITY,
-            };
+            let mut area = Bbox::EMPTY;
             let mut fp_max = 0.0f32;
             let mut all_hit = true;
             #[allow(unused_mut)]
@@ -1962,12 +1957,7 @@ fn render_pass_impl<const AVX2: bool>(
                 let c11 = corners[(j + 1) * (w + 1) + i + 1];
                 // The sub-samples' table points (NaN where a ray misses).
                 let (mut sx, mut sy) = ([f32::NAN; 16], [f32::NAN; 16]);
-                let mut sub_area = Bbox {
-                    x0: f32::INFINITY,
-                    y0: f32::INFINITY,
-                    x1: f32::NEG_INFINITY,
-                    y1: f32::NEG_INFINITY,
-                };
+                let mut sub_area = Bbox::EMPTY;
                 let mut sub_all = true;
                 for (q, (b, a)) in SUB
                     .iter()
