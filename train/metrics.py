@@ -24,22 +24,56 @@ def per_corner_px(pred: np.ndarray, true: np.ndarray) -> np.ndarray:
     return np.sqrt((d**2).sum(-1)).mean(0)
 
 
+# The truth is a near-tie of the corner-order rule when its two smallest
+# u+v (px) are closer than this (same constant as src/dataset/metrics.rs).
+NEAR_TIE_PX = 2.0
+
+
+def order_swaps(pred: np.ndarray, true: np.ndarray) -> np.ndarray:
+    """[N] bool: the predicted quad is closer to the truth (summed pixel
+    distance of the four corners) with its labels shifted cyclically — the
+    corners were found but numbered from another corner. Near a tie of the
+    order rule (a quad turned ~45°) that costs a whole side on every
+    corner, so a few such images outweigh all sub-pixel error; the summary
+    keeps them apart (as `ibvsd eval` does)."""
+    p = np.asarray(pred, np.float64).reshape(-1, 4, 2) * np.array([W, H])
+    t = np.asarray(true, np.float64).reshape(-1, 4, 2) * np.array([W, H])
+    d = np.stack([np.sqrt(((np.roll(p, -k, axis=1) - t) ** 2).sum(-1)).sum(-1) for k in range(4)], 1)
+    return (d[:, 1:] < d[:, :1]).any(1)
+
+
+def order_margin_px(corners: np.ndarray) -> np.ndarray:
+    """[N] gap (px) between the two smallest u+v of each quad."""
+    c = np.asarray(corners, np.float64).reshape(-1, 4, 2)
+    s = np.sort(c[..., 0] * W + c[..., 1] * H, axis=1)
+    return s[:, 1] - s[:, 0]
+
+
 def summary(pred, true) -> dict:
     mae = per_corner_mae(pred, true)
     px = per_corner_px(pred, true)
+    swap = order_swaps(pred, true)
+    keep = ~swap
+    in_order = float(per_corner_mae(np.asarray(pred)[keep], np.asarray(true)[keep]).max()) if keep.any() else float("nan")
     return {
         "n": int(np.asarray(true).shape[0]),
         "mae": [float(v) for v in mae],
         "max_mae": float(mae.max()),
         "mean_mae": float(mae.mean()),
         "px": [float(v) for v in px],
+        "order_swaps": int(swap.sum()),
+        "near_ties": int((order_margin_px(true) < NEAR_TIE_PX).sum()),
+        "max_mae_in_order": in_order,
     }
 
 
 def format_summary(s: dict) -> str:
     mae = " ".join(f"{c}={v:.5f}" for c, v in zip(CORNERS, s["mae"]))
     px = " ".join(f"{c}={v:.2f}" for c, v in zip(CORNERS, s["px"]))
-    return f"n={s['n']} per-corner MAE (relative) {mae} max={s['max_mae']:.5f}; mean error (px) {px}"
+    out = f"n={s['n']} per-corner MAE (relative) {mae} max={s['max_mae']:.5f}; mean error (px) {px}"
+    if "order_swaps" in s:
+        out += f"; order swaps {s['order_swaps']} (near-ties {s['near_ties']}), max without them {s['max_mae_in_order']:.5f}"
+    return out
 
 
 def write_csv(path: str, header: list[str], rows: list[list]):
