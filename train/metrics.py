@@ -54,7 +54,7 @@ def summary(pred, true) -> dict:
     px = per_corner_px(pred, true)
     swap = order_swaps(pred, true)
     keep = ~swap
-    in_order = float(per_corner_mae(np.asarray(pred)[keep], np.asarray(true)[keep]).max()) if keep.any() else float("nan")
+    in_order = float(per_corner_mae(np.asarray(pred)[keep], np.asarray(true)[keep]).max()) if keep.any() else None
     return {
         "n": int(np.asarray(true).shape[0]),
         "mae": [float(v) for v in mae],
@@ -72,7 +72,9 @@ def format_summary(s: dict) -> str:
     px = " ".join(f"{c}={v:.2f}" for c, v in zip(CORNERS, s["px"]))
     out = f"n={s['n']} per-corner MAE (relative) {mae} max={s['max_mae']:.5f}; mean error (px) {px}"
     if "order_swaps" in s:
-        out += f"; order swaps {s['order_swaps']} (near-ties {s['near_ties']}), max without them {s['max_mae_in_order']:.5f}"
+        m = s["max_mae_in_order"]
+        rest = "n/a" if m is None else f"{m:.5f}"
+        out += f"; order swaps {s['order_swaps']} (near-ties {s['near_ties']}), max without them {rest}"
     return out
 
 

@@ -25,6 +25,13 @@ class OrderSwaps(unittest.TestCase):
         self.assertEqual((s["order_swaps"], s["near_ties"]), (0, 0))
         self.assertEqual(s["max_mae_in_order"], s["max_mae"])
 
+    def test_all_swapped_has_no_in_order_max(self):
+        pred = np.roll(self.truth.reshape(2, 4, 2), -2, axis=1).reshape(2, 8)
+        s = metrics.summary(pred, self.truth)
+        self.assertEqual(s["order_swaps"], 2)
+        self.assertIsNone(s["max_mae_in_order"])
+        self.assertIn("max without them n/a", metrics.format_summary(s))
+
     def test_near_tie_is_the_two_smallest_u_plus_v_within_2px(self):
         # A diamond in 320x180: top corner at (160, 36) px, u+v = 196; the
         # left corner at v = 90 px is placed so that its u+v is 197.
