@@ -41,6 +41,7 @@ def main(argv=None) -> int:
     p.add_argument("--reference", help="PREFIX: also write PREFIX.png (input) and PREFIX.json (torch outputs) for tests/onnx_trained.rs")
     p.add_argument("--reference-image", dest="reference_image", help="PNG to use as the reference input (default: a synthetic quad)")
     p.add_argument("--tta", choices=["flip4", "none"], default="flip4", help="rt: flip ensemble in the graph (flip4, default) or the bare network (none)")
+    p.add_argument("--refine", choices=["lines", "none"], default="lines", help="rt: refine the corners on the image's edges and apply the order rule near its ties, in the graph (lines, default) or not (none)")
 
     p = sub.add_parser("eval", help="per-corner MAE of an ONNX model on a dataset list")
     p.add_argument("--model", required=True)
@@ -92,7 +93,7 @@ def main(argv=None) -> int:
     elif a.cmd == "export":
         from . import export
 
-        res = export.export(a.run, a.out, a.reference, reference_image_path=a.reference_image, tta=a.tta)
+        res = export.export(a.run, a.out, a.reference, reference_image_path=a.reference_image, tta=a.tta, refine=a.refine)
     elif a.cmd == "eval":
         from . import evaluate, metrics
 

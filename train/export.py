@@ -29,6 +29,7 @@ def reference_image(seed: int = 0) -> np.ndarray:
 
 
 TTA = ("flip4", "none")
+REFINE = ("lines", "none")
 
 
 def export(
@@ -38,14 +39,19 @@ def export(
     threads: int = 2,
     reference_image_path: str | None = None,
     tta: str = "flip4",
+    refine: str = "lines",
 ) -> dict:
     """Export `best.pt` of a run (or a .pt) to `out`; with `reference`, also
     write `reference`.png (the 8-bit RGB input) and `reference`.json (torch's
     corners/scores on it) for tests/onnx_trained.rs. `tta="flip4"` (rt
     only) puts the four-view flip ensemble (`models.FlipEnsemble`) in the
-    graph; the I/O contract is unchanged."""
+    graph; `refine="lines"` (rt only) adds `models.LineRefine` and the order
+    rule near its ties (`models.Refined`) after it. The I/O contract is
+    unchanged."""
     if tta not in TTA:
         raise ValueError(f"unknown tta {tta!r} ({', '.join(TTA)})")
+    if refine not in REFINE:
+        raise ValueError(f"unknown refine {refine!r} ({', '.join(REFINE)})")
     ckpt = run_or_ckpt
     if os.path.isdir(ckpt):
         ckpt = os.path.join(ckpt, "best.pt")
@@ -55,6 +61,8 @@ def export(
         model = models.RTExport(model).eval()
         if tta == "flip4":
             model = models.FlipEnsemble(model).eval()
+        if refine == "lines":
+            model = models.Refined(model, models.LineRefine()).eval()
         outputs = ["corners", "scores"]
     else:
         outputs = ["corners"]
@@ -77,6 +85,7 @@ def export(
     }
     if arch == "rt":
         meta["train.tta"] = tta
+        meta["train.refine"] = refine
     del m.metadata_props[:]
     for k, v in meta.items():
         e = m.metadata_props.add()

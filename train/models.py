@@ -277,6 +277,132 @@ class FlipEnsemble(nn.Module):
         return med.reshape(1, 8), out_scores.reshape(1, 4)
 
 
+class LineRefine(nn.Module):
+    """Sub-pixel refinement of four ordered corners on the image's edges,
+    inside the exported graph (`--refine lines`, the export default).
+
+    The tea bag is a quadrilateral with straight sides, so its corners are
+    the intersections of four lines — the paper's own labelling idea
+    (Canny edges, lines, intersections), used here after the network rather
+    than instead of it. For each side (corner k to k+1) the grey image is
+    sampled at `n` points along the predicted side and, across it, at `m`
+    offsets within ±`reach` px; the strongest step of each profile
+    (parabolic peak of the absolute difference) is an edge point. A line is
+    fitted to them (weighted total least squares; points more than `clip`
+    px from the fit are dropped and it is refitted `iters` times), and each
+    corner becomes the intersection of its two sides' lines.
+
+    Why: a corner estimate from a heatmap at stride 4 uses a few pixels
+    near the corner; a fitted line uses the whole side. On fresh validation
+    sets (not the test sets) it lowered the shipped ensemble's max
+    per-corner MAE by about a fifth (see the model card).
+
+    A corner keeps the network's estimate when its two lines are nearly
+    parallel (|sin| < 0.2) or the intersection is more than `gate` px away
+    from it: a side that lies on a distractor's edge or in deep shadow does
+    not move a good corner far. Nothing here is learned; input `x` is the
+    model's normalised image, `corners` [1,8] relative; returns [1,8]."""
+
+    def __init__(
+        self, n: int = 24, m: int = 13, reach: float = 3.0, t0: float = 0.15, gate: float = 4.0, clip: float = 1.0, iters: int = 2, min_step: float = 2.0 / 63.75, min_points: int = 8
+    ):
+        super().__init__()
+        # min_step: the smallest step between samples 0.5 px apart that
+        # counts as an edge, in the model's normalised units (2 grey
+        # levels; x = (p/255 - 0.5)/0.25 makes one level 1/63.75). A side
+        # with fewer than min_points such edge points is not fitted, and
+        # its corners keep the network's estimate: flat or dark sides give
+        # no line, and no argmax over noise decides a corner.
+        self.min_step, self.min_points = min_step, min_points
+        self.register_buffer("t", torch.linspace(t0, 1.0 - t0, n), persistent=False)
+        self.register_buffer("o", torch.linspace(-reach, reach, m), persistent=False)
+        self.register_buffer("px", torch.tensor([float(W), float(H)]), persistent=False)
+        self.gate, self.clip, self.iters = gate, clip, iters
+
+    def forward(self, x, corners):
+        gray = x.mean(1, keepdim=True)
+        c = corners.reshape(4, 2) * self.px
+        p, q = c, c.roll(-1, 0)  # side k runs from corner k to corner k+1
+        d = (q - p) / (q - p).norm(dim=-1, keepdim=True).clamp_min(1e-6)
+        nrm = torch.stack([-d[:, 1], d[:, 0]], -1)
+        base = p[:, None, :] + self.t[None, :, None] * (q - p)[:, None, :]  # [4,n,2]
+        pts = base[:, :, None, :] + self.o[None, None, :, None] * nrm[:, None, None, :]
+        # Continuous pixel convention: align_corners=False puts pixel i's
+        # centre i + 0.5 at 2 (i + 0.5) / W - 1.
+        grid = (pts / self.px * 2.0 - 1.0).reshape(1, 4, -1, 2)
+        prof = F.grid_sample(gray, grid, mode="bilinear", padding_mode="border", align_corners=False)
+        prof = prof.reshape(4, self.t.numel(), self.o.numel())
+        step = prof[..., 1:] - prof[..., :-1]
+        mag = step.abs()  # [4,n,m-1], at the midpoints of the offsets
+        mid = 0.5 * (self.o[1:] + self.o[:-1])
+        k = mag.argmax(-1, keepdim=True).clamp(1, mag.shape[-1] - 2)
+        y0, ym, yp = mag.gather(-1, k), mag.gather(-1, k - 1), mag.gather(-1, k + 1)
+        den = ym - 2.0 * y0 + yp
+        frac = torch.where(den.abs() > 1e-9, 0.5 * (ym - yp) / torch.where(den.abs() > 1e-9, den, torch.ones_like(den)), torch.zeros_like(den))
+        off = mid[k.squeeze(-1)] + frac.clamp(-0.5, 0.5).squeeze(-1) * (self.o[1] - self.o[0])
+        strength = y0.squeeze(-1)
+        strength = strength * (strength > self.min_step).to(strength.dtype)
+        fitted = (strength > 0).sum(-1) >= self.min_points  # [side]
+        edge = base + off[..., None] * nrm[:, None, :]  # [4,n,2]
+        wt = strength
+        for it in range(self.iters + 1):
+            mu = (wt[..., None] * edge).sum(1) / wt.sum(-1, keepdim=True).clamp_min(1e-9)
+            z = edge - mu[:, None, :]
+            cxx = (wt * z[..., 0] ** 2).sum(-1)
+            cyy = (wt * z[..., 1] ** 2).sum(-1)
+            cxy = (wt * z[..., 0] * z[..., 1]).sum(-1)
+            ang = 0.5 * torch.atan2(2.0 * cxy, cxx - cyy)
+            dirv = torch.stack([ang.cos(), ang.sin()], -1)
+            if it < self.iters:
+                res = (z * torch.stack([-dirv[:, 1], dirv[:, 0]], -1)[:, None, :]).sum(-1)
+                wt = strength * (res.abs() < self.clip).to(strength.dtype)
+        # Corner k is where side k-1 meets side k.
+        a1, d1, a2, d2 = mu.roll(1, 0), dirv.roll(1, 0), mu, dirv
+        cross = d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]
+        diff = a2 - a1
+        safe = torch.where(cross.abs() > 1e-3, cross, torch.ones_like(cross))
+        s1 = (diff[:, 0] * d2[:, 1] - diff[:, 1] * d2[:, 0]) / safe
+        meet = a1 + s1[:, None] * d1
+        ok = (cross.abs() > 0.2) & ((meet - c).norm(dim=-1) < self.gate) & fitted & fitted.roll(1, 0)
+        out = torch.where(ok[:, None], meet, c)
+        return (out / self.px).reshape(1, 8)
+
+
+# Order-rule margin (px) within which the refined positions, not the
+# network, choose corner 1 (see `Refined`).
+TIE_PX = 2.0
+
+
+class Refined(nn.Module):
+    """An exported model (corners, scores) followed by `LineRefine` and the
+    contract's order rule near its ties.
+
+    After refinement the corners are precise enough to decide the order
+    where the network is least reliable: when another corner's u + v is
+    below corner 1's by less than `tie_px` px (a quad turned ~45°), the
+    labels are rotated to start at that corner (the contract: corner 1 has
+    the smallest u + v). Farther from a tie the network's order stands, so
+    a corner lost to a distractor cannot rotate the whole quad's labels.
+    Measured on validation sets: with the network's own (unrefined)
+    positions this rule made things worse; with refined ones it helps.
+    The scores follow the corners."""
+
+    def __init__(self, model: nn.Module, refine: nn.Module, tie_px: float = TIE_PX):
+        super().__init__()
+        self.model, self.refine, self.tie_px = model, refine, tie_px
+        self.register_buffer("shifts", torch.stack([(torch.arange(4) + k) % 4 for k in range(4)], 0), persistent=False)
+        self.register_buffer("px", torch.tensor([float(W), float(H)]), persistent=False)
+
+    def forward(self, x):
+        corners, scores = self.model(x)
+        pts = self.refine(x, corners).reshape(4, 2)
+        s = (pts * self.px).sum(-1)  # u + v in px
+        k = s.argmin()
+        rotate = ((k == 1) | (k == 3)) & (s[0] - s[k] < self.tie_px)
+        pick = self.shifts[torch.where(rotate, k, torch.zeros_like(k))]
+        return pts[pick].reshape(1, 8), scores.reshape(4)[pick].reshape(1, 4)
+
+
 def build(arch: str, width: int = 24) -> nn.Module:
     if arch == "rt":
         return RTNet(width)

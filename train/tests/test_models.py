@@ -9,6 +9,8 @@ import torch
 from train import data, export, fit, models
 from train.tests.helpers import make_dataset
 
+H, W = models.H, models.W
+
 
 class SoftArgmax(unittest.TestCase):
     def test_peak_cell_centre_and_subcell_mean(self):
@@ -121,6 +123,74 @@ class FlipEnsembleLogic(unittest.TestCase):
         self.assertGreater(float(s.max()), 0.99)
 
 
+def quad_image(q_px, bg=60.0, fg=200.0, ss=8):
+    """A quad (px, TL,TR,BR,BL) filled on a flat background, anti-aliased by
+    ss x ss supersampling in the continuous pixel convention; returns the
+    model's normalised input [1,3,H,W]."""
+    from PIL import Image, ImageDraw
+
+    im = Image.new("L", (W * ss, H * ss), int(bg))
+    ImageDraw.Draw(im).polygon([(x * ss, y * ss) for x, y in q_px], fill=int(fg))
+    a = np.asarray(im, np.float32).reshape(H, ss, W, ss).mean((1, 3))
+    x = (a / 255 - 0.5) / 0.25
+    return torch.from_numpy(np.repeat(x[None, None], 3, 1).copy())
+
+
+class LineRefineLogic(unittest.TestCase):
+    def setUp(self):
+        # A rotated rectangle, corners off the pixel grid.
+        self.q = np.array([[101.3, 52.7], [212.6, 61.2], [205.1, 139.8], [94.4, 129.9]])
+        self.x = quad_image(self.q)
+        self.rel = torch.from_numpy((self.q / [W, H]).reshape(1, 8).astype(np.float32))
+
+    def test_corners_2px_off_come_back_within_a_tenth_of_a_pixel(self):
+        rng = np.random.default_rng(0)
+        noisy = self.q + rng.uniform(-2, 2, self.q.shape)
+        out = models.LineRefine()(self.x, torch.from_numpy((noisy / [W, H]).reshape(1, 8).astype(np.float32)))
+        err = np.abs(out.numpy().reshape(4, 2) * [W, H] - self.q).max()
+        self.assertLess(err, 0.15)
+        self.assertGreater(np.abs(noisy - self.q).max(), 1.0)
+
+    def test_far_or_flat_corners_keep_the_network_estimate(self):
+        far = self.q + [[8.0, 0.0], [0, 0], [0, 0], [0, 0]]  # side search misses the edge
+        out = models.LineRefine()(self.x, torch.from_numpy((far / [W, H]).reshape(1, 8).astype(np.float32)))
+        got = out.numpy().reshape(4, 2) * [W, H]
+        # Corner 1 is not moved by more than the gate either way.
+        self.assertLess(np.abs(got[0] - far[0]).max(), 4.0 + 1e-3)
+        flat = quad_image(self.q, bg=100, fg=100)  # no edges at all
+        out = models.LineRefine()(flat, self.rel)
+        np.testing.assert_allclose(out.numpy(), self.rel.numpy(), atol=1e-7)
+
+    def test_order_rule_decides_only_near_a_tie_and_scores_follow(self):
+        class Fixed(torch.nn.Module):
+            def __init__(self, c, s):
+                super().__init__()
+                self.c, self.s = c, s
+
+            def forward(self, x):
+                return self.c, self.s
+
+        # A diamond whose top corner has u+v 1 px above the left corner's:
+        # by the contract the left corner is corner 1.
+        top, right, bottom = (160.0, 40.0), (230.0, 95.0), (165.0, 150.0)
+        left = (100.0, 160.0 + 40.0 - 100.0 - 1.0)
+        q = np.array([top, right, bottom, left])
+        x = quad_image(q)
+        scores = torch.tensor([[0.1, 0.2, 0.3, 0.4]])
+        net_order = torch.from_numpy((q / [W, H]).reshape(1, 8).astype(np.float32))
+        c, s = models.Refined(Fixed(net_order, scores), models.LineRefine())(x)
+        got = c.numpy().reshape(4, 2) * [W, H]
+        np.testing.assert_allclose(got, np.roll(q, 1, axis=0), atol=0.2)
+        np.testing.assert_allclose(s.numpy(), [[0.4, 0.1, 0.2, 0.3]])
+        # 10 px from a tie the network's order stands.
+        q2 = q.copy()
+        q2[3, 1] -= 9.0
+        x2 = quad_image(q2)
+        c2, s2 = models.Refined(Fixed(torch.from_numpy((q2 / [W, H]).reshape(1, 8).astype(np.float32)), scores), models.LineRefine())(x2)
+        np.testing.assert_allclose(c2.numpy().reshape(4, 2) * [W, H], q2, atol=0.2)
+        np.testing.assert_allclose(s2.numpy(), scores.numpy())
+
+
 class Training(unittest.TestCase):
     def test_rt_steps_reduce_the_loss(self):
         torch.manual_seed(0)
@@ -172,7 +242,7 @@ class ExportRoundTrip(unittest.TestCase):
             self.assertTrue(os.path.exists(os.path.join(run, "curves.png")))
             self.assertIsNotNone(res["val"])
             out = os.path.join(d, "m.onnx")
-            r = export.export(run, out, reference=os.path.join(d, "ref"), tta="none")
+            r = export.export(run, out, reference=os.path.join(d, "ref"), tta="none", refine="none")
             self.assertLessEqual(max(r["max_abs_diff"].values()), 1e-4)
             m = onnx.load(out)
             meta = {p.key: p.value for p in m.metadata_props}
@@ -197,9 +267,9 @@ class ExportRoundTrip(unittest.TestCase):
             s, preds, _ = evaluate.evaluate(out, os.path.join(d, "ds"), "splits/test.txt")
             np.testing.assert_allclose(preds, fit.predict_rt(net, data.images(data.load(os.path.join(d, "ds"), "splits/test.txt"))), atol=1e-4)
             self.assertEqual(len(s["mae"]), 4)
-            # The default export: the flip ensemble in the graph, same contract.
+            # The flip ensemble in the graph, same contract.
             out4 = os.path.join(d, "m4.onnx")
-            r4 = export.export(run, out4)
+            r4 = export.export(run, out4, refine="none")
             self.assertLessEqual(max(r4["max_abs_diff"].values()), 1e-4)
             self.assertEqual({p.key: p.value for p in onnx.load(out4).metadata_props}["train.tta"], "flip4")
             sess4 = ort.InferenceSession(out4, providers=["CPUExecutionProvider"])
@@ -210,6 +280,23 @@ class ExportRoundTrip(unittest.TestCase):
             oc4, os4 = sess4.run(None, {"image": x.numpy()})
             np.testing.assert_allclose(oc4, ec.numpy(), atol=1e-4)
             np.testing.assert_allclose(os4, es.numpy(), atol=1e-4)
+            # The default export adds the line refinement; torch and
+            # onnxruntime agree on a quad image (the export checks its own
+            # reference image too).
+            outr = os.path.join(d, "mr.onnx")
+            rr = export.export(run, outr)
+            self.assertLessEqual(max(rr["max_abs_diff"].values()), 1e-4)
+            self.assertEqual({p.key: p.value for p in onnx.load(outr).metadata_props}["train.refine"], "lines")
+            sessr = ort.InferenceSession(outr, providers=["CPUExecutionProvider"])
+            img = data.read_image(os.path.join(d, "ds", "images", "00000.png"))
+            xq = torch.from_numpy(((img.astype(np.float32) / 255 - 0.5) / 0.25).transpose(2, 0, 1)[None].copy())
+            with torch.no_grad():
+                rc, rs = models.Refined(models.FlipEnsemble(models.RTExport(net).eval()), models.LineRefine())(xq)
+            ocr, osr = sessr.run(None, {"image": xq.numpy()})
+            np.testing.assert_allclose(ocr, rc.numpy(), atol=1e-4)
+            np.testing.assert_allclose(osr, rs.numpy(), atol=1e-4)
+            with self.assertRaisesRegex(ValueError, "unknown refine"):
+                export.export(run, outr, refine="edges")
 
     def test_kfold_rt_writes_per_fold_results(self):
         from train import kfold
