@@ -19,7 +19,9 @@
 #      p sets with real photographs on tables and distractors (`--photos`: a
 #      bank of 3 crops per photo; the sources whose content hash starts 0-2, and
 #      the motorcycle stereo pair, are held out into a second bank for the test set p17),
-#      lr 3e-4; best validation checkpoint exported with the ensemble.
+#      lr 3e-4; best validation checkpoint exported with the ensemble and, after
+#      it, the line refinement and the order rule near ties (--refine lines, the
+#      export default; nothing learned).
 # Then evaluation on the held-out splits and on the frozen test set v1.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -53,7 +55,7 @@ fi
 [ -f "$W/p18/labels.csv" ] || $GEN --count 3500 --seed 18 --mix hard --photos "$W/photos" --out "$W/p18"
 fit() { python3 -m train fit --arch rt --list splits/train.txt --batch 16 --lr-schedule cosine --threads 2 "$@"; }
 fit --data "$W/g11,$W/g12" --steps "$S1" --lr 2e-3 --seed 1 --out "$W/s1"
-python3 -m train export --run "$W/s1" --out "$W/s1.onnx" --tta none
+python3 -m train export --run "$W/s1" --out "$W/s1.onnx" --tta none --refine none
 fit --data "$G" --steps "$S2" --lr 5e-4 --seed 2 --init "$W/s1.onnx" --out "$W/s2"
 fit --data "$G" --steps "$S3" --lr 4e-4 --seed 3 --init "$W/s2/best.pt" --out "$W/s3"
 fit --data "$G,$W/h15" --steps "$S4" --lr 3e-4 --seed 4 --init "$W/s3/last.pt" --out "$W/s4"
