@@ -221,6 +221,11 @@ class RTExport(nn.Module):
         return corners, scores
 
 
+def cyclic_shifts() -> torch.Tensor:
+    """[4,4] index table: row k is the corner order rotated by k."""
+    return torch.stack([(torch.arange(4) + k) % 4 for k in range(4)], 0)
+
+
 class FlipEnsemble(nn.Module):
     """Test-time flip ensemble inside the exported graph: the image, its
     horizontal and vertical mirror and its 180° rotation go through the
@@ -251,8 +256,7 @@ class FlipEnsemble(nn.Module):
         self.register_buffer("mirror_v", torch.tensor([[0.0], [0.0], [1.0], [1.0]]), persistent=False)
         # A mirror lists the corners counter-clockwise: reverse, keep the first.
         self.register_buffer("reverse", torch.tensor([0, 3, 2, 1]), persistent=False)
-        # shifts[k] = the corner order rotated by k.
-        self.register_buffer("shifts", torch.stack([(torch.arange(4) + k) % 4 for k in range(4)], 0), persistent=False)
+        self.register_buffer("shifts", cyclic_shifts(), persistent=False)
         self.register_buffer("px", torch.tensor([float(W), float(H)]), persistent=False)
 
     def forward(self, x):
@@ -295,11 +299,11 @@ class LineRefine(nn.Module):
     Why: a corner estimate from a heatmap at stride 4 uses a few pixels
     near the corner; a fitted line uses the whole side. On fresh validation
     sets (not the test sets) it lowered the shipped ensemble's max
-    per-corner MAE by about a fifth (see the model card).
+    per-corner MAE by a fifth to a quarter (see the model card).
 
-    A corner keeps the network's estimate when its two lines are nearly
-    parallel (|sin| < 0.2) or the intersection is more than `gate` px away
-    from it: a side that lies on a distractor's edge or in deep shadow does
+    A corner keeps the network's estimate when one of its sides gave no
+    line (below), its two lines are nearly parallel (|sin| < 0.2) or the
+    intersection is more than `gate` px away from it: a side that lies on a distractor's edge or in deep shadow does
     not move a good corner far. Nothing here is learned; input `x` is the
     model's normalised image, `corners` [1,8] relative; returns [1,8]."""
 
@@ -338,7 +342,8 @@ class LineRefine(nn.Module):
         k = mag.argmax(-1, keepdim=True).clamp(1, mag.shape[-1] - 2)
         y0, ym, yp = mag.gather(-1, k), mag.gather(-1, k - 1), mag.gather(-1, k + 1)
         den = ym - 2.0 * y0 + yp
-        frac = torch.where(den.abs() > 1e-9, 0.5 * (ym - yp) / torch.where(den.abs() > 1e-9, den, torch.ones_like(den)), torch.zeros_like(den))
+        curved = den.abs() > 1e-9  # a flat top has no parabola: keep the sample
+        frac = torch.where(curved, 0.5 * (ym - yp) / torch.where(curved, den, torch.ones_like(den)), torch.zeros_like(den))
         off = mid[k.squeeze(-1)] + frac.clamp(-0.5, 0.5).squeeze(-1) * (self.o[1] - self.o[0])
         strength = y0.squeeze(-1)
         strength = strength * (strength > self.min_step).to(strength.dtype)
@@ -390,7 +395,7 @@ class Refined(nn.Module):
     def __init__(self, model: nn.Module, refine: nn.Module, tie_px: float = TIE_PX):
         super().__init__()
         self.model, self.refine, self.tie_px = model, refine, tie_px
-        self.register_buffer("shifts", torch.stack([(torch.arange(4) + k) % 4 for k in range(4)], 0), persistent=False)
+        self.register_buffer("shifts", cyclic_shifts(), persistent=False)
         self.register_buffer("px", torch.tensor([float(W), float(H)]), persistent=False)
 
     def forward(self, x):

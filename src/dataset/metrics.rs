@@ -121,10 +121,12 @@ impl ErrorAccumulator {
     /// size in pixels.
     pub fn add(&mut self, pred: &[[f64; 2]; 4], truth: &[[f64; 2]; 4], width: u32, height: u32) {
         let scale = [f64::from(width), f64::from(height)];
+        let mut abs_rel = [0.0; 8];
         for j in 0..4 {
             let mut d2 = 0.0;
             for a in 0..2 {
                 let e = (pred[j][a] - truth[j][a]).abs();
+                abs_rel[2 * j + a] = e;
                 self.abs_rel[2 * j + a] += e;
                 self.abs_px[2 * j + a] += e * scale[a];
                 d2 += (e * scale[a]).powi(2);
@@ -139,10 +141,8 @@ impl ErrorAccumulator {
         if is_order_swap(pred, truth, width, height) {
             self.swaps += 1;
         } else {
-            for j in 0..4 {
-                for a in 0..2 {
-                    self.in_order_abs_rel[2 * j + a] += (pred[j][a] - truth[j][a]).abs();
-                }
+            for (sum, e) in self.in_order_abs_rel.iter_mut().zip(abs_rel) {
+                *sum += e;
             }
             self.in_order_n += 1;
         }

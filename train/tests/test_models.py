@@ -143,7 +143,7 @@ class LineRefineLogic(unittest.TestCase):
         self.x = quad_image(self.q)
         self.rel = torch.from_numpy((self.q / [W, H]).reshape(1, 8).astype(np.float32))
 
-    def test_corners_2px_off_come_back_within_a_tenth_of_a_pixel(self):
+    def test_corners_2px_off_come_back_within_0_15px(self):
         rng = np.random.default_rng(0)
         noisy = self.q + rng.uniform(-2, 2, self.q.shape)
         out = models.LineRefine()(self.x, torch.from_numpy((noisy / [W, H]).reshape(1, 8).astype(np.float32)))
