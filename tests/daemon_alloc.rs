@@ -4,37 +4,13 @@
 //! that counts only while this thread has switched it on proves it; the
 //! mock servo chain's own thread is not counted.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
+#[path = "common/alloc.rs"]
+mod counting;
 
+use counting::allocations_here;
 use ibvsd::config::Config;
 use ibvsd::daemon::{Daemon, RunOptions};
 use ibvsd::telemetry::Mode;
-
-struct Counting;
-
-thread_local! {
-    static COUNTING: Cell<bool> = const { Cell::new(false) };
-    static ALLOCS: Cell<usize> = const { Cell::new(0) };
-}
-
-// SAFETY: forwards to the system allocator unchanged; only counts calls.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if COUNTING.with(Cell::get) {
-            ALLOCS.with(|a| a.set(a.get() + 1));
-        }
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
 
 #[test]
 fn servoing_cycles_do_not_allocate() {
@@ -53,11 +29,11 @@ fn servoing_cycles_do_not_allocate() {
     for _ in 0..5 {
         d.control.cycle(); // warm-up: first frame, lazily sized buffers
     }
-    COUNTING.with(|c| c.set(true));
-    for _ in 0..80 {
-        d.control.cycle();
-    }
-    COUNTING.with(|c| c.set(false));
+    let (n, ()) = allocations_here(|| {
+        for _ in 0..80 {
+            d.control.cycle();
+        }
+    });
     assert_eq!(d.control.mode(), Mode::Servoing);
     assert!(
         d.control
@@ -66,14 +42,8 @@ fn servoing_cycles_do_not_allocate() {
             .iter()
             .any(|v| *v != 0.0)
     );
-    assert_eq!(
-        ALLOCS.with(Cell::get),
-        0,
-        "allocations in 80 control cycles"
-    );
+    assert_eq!(n, 0, "allocations in 80 control cycles");
     // The counter itself works.
-    COUNTING.with(|c| c.set(true));
-    std::hint::black_box(vec![0u8; 16]);
-    COUNTING.with(|c| c.set(false));
-    assert_eq!(ALLOCS.with(Cell::get), 1);
+    let (n, _) = allocations_here(|| std::hint::black_box(vec![0u8; 16]));
+    assert_eq!(n, 1);
 }

@@ -1,32 +1,16 @@
 //! `Controller::step` must not touch the heap (it runs in the 200 Hz
-//! control thread). A counting global allocator proves it.
+//! control thread). A counting global allocator proves it, counting the
+//! calling thread only: the step is single-threaded, and a process-wide
+//! count also saw the test harness's own thread (4 allocations in one run
+//! of the whole suite on a loaded machine, none when run alone).
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
+#[path = "common/alloc.rs"]
+mod counting;
 
+use counting::allocations_here;
 use ibvsd::experiment::observe;
 use ibvsd::ibvs::{Controller, ControllerConfig, DepthPolicy, Goal, Intrinsics, Law, Plane};
 use ibvsd::kinematics::{Arm, JointLimits};
-
-struct Counting;
-
-static ALLOCS: AtomicUsize = AtomicUsize::new(0);
-
-// SAFETY: forwards to the system allocator unchanged; only counts calls.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::SeqCst);
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
 
 #[test]
 fn control_step_does_not_allocate() {
@@ -61,10 +45,9 @@ fn control_step_does_not_allocate() {
                 },
             )
             .expect("controller");
-            let before = ALLOCS.load(Ordering::SeqCst);
-            let out = ctl.step(&q, &s, &goal, Some(&z), 0.005).expect("step");
-            let after = ALLOCS.load(Ordering::SeqCst);
-            assert_eq!(after - before, 0, "{law:?} {depth:?} allocated");
+            let (n, out) = allocations_here(|| ctl.step(&q, &s, &goal, Some(&z), 0.005));
+            let out = out.expect("step");
+            assert_eq!(n, 0, "{law:?} {depth:?} allocated");
             assert!(out.saturated);
             assert!(out.held[0], "{law:?}: joint 1 held");
         }

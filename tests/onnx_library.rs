@@ -7,6 +7,7 @@
 //! library is process-wide, so the steps must run in order and alone (this
 //! binary has no other tests).
 
+#[path = "common/onnx.rs"]
 mod onnx_common;
 
 use std::path::{Path, PathBuf};

@@ -38,7 +38,7 @@ def main(argv=None) -> int:
     p = sub.add_parser("export", help="export a run's best checkpoint to ONNX (checked against torch)")
     p.add_argument("--run", required=True, help="run directory or .pt checkpoint")
     p.add_argument("--out", required=True, help="model.onnx")
-    p.add_argument("--reference", help="PREFIX: also write PREFIX.png (input) and PREFIX.json (torch outputs) for tests/onnx_trained.rs")
+    p.add_argument("--reference", help="PREFIX: also write PREFIX.png (input) and PREFIX.json (torch outputs) for tests/it/onnx/trained.rs")
     p.add_argument("--reference-image", dest="reference_image", help="PNG to use as the reference input (default: a synthetic quad)")
     p.add_argument("--tta", choices=["flip4", "none"], default="flip4", help="rt: flip ensemble in the graph (flip4, default) or the bare network (none)")
     p.add_argument("--refine", choices=["lines", "none"], default="lines", help="rt: refine the corners on the image's edges and apply the order rule near its ties, in the graph (lines, default) or not (none)")

@@ -43,7 +43,7 @@ def export(
 ) -> dict:
     """Export `best.pt` of a run (or a .pt) to `out`; with `reference`, also
     write `reference`.png (the 8-bit RGB input) and `reference`.json (torch's
-    corners/scores on it) for tests/onnx_trained.rs. `tta="flip4"` (rt
+    corners/scores on it) for tests/it/onnx/trained.rs. `tta="flip4"` (rt
     only) puts the four-view flip ensemble (`models.FlipEnsemble`) in the
     graph; `refine="lines"` (rt only) adds `models.LineRefine` and the order
     rule near its ties (`models.Refined`) after it. The I/O contract is

@@ -1,5 +1,5 @@
 //! Fault-injecting wrappers around the daemon's camera and detector, for the
-//! fault campaign (tests/fault_*.rs) and the soak run.
+//! fault campaign (tests/it/fault/) and the soak run.
 //!
 //! The camera's fault *state* is the sim crate's
 //! [`CameraFaultHandle`](ibvs_sim::camera_fault::CameraFaultHandle), the one

@@ -142,7 +142,7 @@ impl AprilTagDetector {
             .map(|d| {
                 // AprilTag 3 already reports the continuous convention
                 // (measured: a tag drawn centred at (80.3, 50.6) comes back
-                // there, not half a pixel off; see tests/detect_apriltag.rs).
+                // there, not half a pixel off; see tests/it/detect/apriltag.rs).
                 (d.id() as u32, d.center(), d.decision_margin())
             })
             .collect())

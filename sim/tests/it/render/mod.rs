@@ -1,0 +1,10 @@
+//! The scene renderer: golden hashes, projection against the camera model,
+//! photos, AprilTags, probes, contact sheets and the frozen test set.
+
+mod apriltag;
+mod contact_sheet;
+mod golden;
+mod photos;
+mod probe;
+mod projection;
+mod testset;

@@ -1,0 +1,22 @@
+//! Helpers shared by the integration tests, one module per area. The
+//! grouped crate `tests/it` mounts them all; a crate of its own (the
+//! allocation-counting tests, `onnx_library`) mounts the one it needs with
+//! `#[path]`.
+
+pub mod ctl;
+pub mod dataset;
+pub mod fault;
+pub mod onnx;
+pub mod servo;
+pub mod users;
+
+use std::path::PathBuf;
+
+/// A fresh, empty scratch folder for this process: `name` must be unique
+/// among the tests of a crate (tests of every area share the process).
+pub fn scratch_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("ibvsd-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}

@@ -1,0 +1,4 @@
+//! Camera intrinsics and hand-eye calibration on the simulator.
+
+mod hand_eye;
+mod intrinsics;

@@ -1,0 +1,6 @@
+//! The whole daemon: lockstep, real perception, as a process, in real time.
+
+mod detectors;
+mod lockstep;
+mod process;
+mod realtime;

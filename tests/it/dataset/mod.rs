@@ -1,0 +1,7 @@
+//! Dataset tools: generate, label, augment, split, eval.
+
+mod augment;
+mod eval;
+mod generate;
+mod label;
+mod split;

@@ -1,0 +1,5 @@
+//! Keypoint detectors: AprilTag, quad, the frozen test set.
+
+mod apriltag;
+mod quad;
+mod testset;

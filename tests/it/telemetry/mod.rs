@@ -1,0 +1,3 @@
+//! State over iceoryx2 to real monitor processes.
+
+mod ipc;
