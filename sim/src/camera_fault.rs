@@ -1,6 +1,6 @@
 //! Camera fault injection: what the simulated camera does wrong, set from
 //! any thread while the daemon runs. The daemon's wrapper around its camera
-//! source (`ibvsd::daemon::FaultyCamera`) reads it at every grab and every
+//! source (`ibvsd::camera::FaultyCamera`) reads it at every grab and every
 //! reopen attempt, so camera faults, like servo faults ([`crate::fault`]),
 //! are injected in one place.
 //!

@@ -1,5 +1,7 @@
 //! Camera sources behind one trait: V4L2 (the ZED mini), the simulator's
-//! renderer, and replay of recorded frames.
+//! renderer, and replay of recorded frames; beside them the wrappers that
+//! stand in for a source ([`stamp`]: stamps without pixels, for the truth
+//! detector) or spoil one ([`faulty`]: the fault campaign's injector).
 //!
 //! A source fills a caller-owned [`Frame`] so the vision thread allocates
 //! its buffers once and reuses them every frame.
@@ -89,7 +91,16 @@ pub trait Camera: Send {
     fn name(&self) -> &str;
 }
 
+/// Opens a camera again, from scratch, after it failed (the vision
+/// pipeline's reopen with back-off).
+pub type CameraOpener = Box<dyn FnMut() -> Result<Box<dyn Camera>, CameraError> + Send>;
+
 pub mod convert;
+pub mod faulty;
 pub mod replay;
 pub mod sim;
+pub mod stamp;
 pub mod v4l2;
+
+pub use faulty::{FaultyCamera, faulty_opener};
+pub use stamp::StampCamera;

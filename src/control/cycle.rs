@@ -16,159 +16,20 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use nalgebra::SVector;
+use nalgebra::{Matrix6x4, SVector};
 
 use super::features::{FeatureTracker, Features};
 use super::rt::thread_cpu_time;
 use super::safety::{self, Dither};
+use super::settings::{LoopSettings, StopAfter};
 use super::stats::{LoopStats, secs};
-use super::supervisor::{Supervisor, mode_name};
+use super::supervisor::Supervisor;
 use super::vision::{VisionFlags, VisionPipeline};
 use crate::clock::Clock;
-use crate::config::Config;
-use crate::ctl::{CommandQueue, PendingCommand, Reply, Request, StatusReport};
+use crate::ctl::CommandQueue;
 use crate::ibvs::{Controller, Goal, IbvsError};
-use crate::servo::{BusError, HEALTH_PARTS, JointBus, JointState, N_JOINTS, ServoHealth};
+use crate::servo::{BusError, HEALTH_PARTS, JointBus, JointState, JointVec, N_JOINTS, ServoHealth};
 use crate::telemetry::{Mode, State, StateSink, fault};
-
-/// The servo chain as the loop needs it: [`JointBus`] plus recovery.
-pub trait LoopBus: JointBus {
-    /// Bring the chain back after a fault (operator `start`): re-run the
-    /// start-up sequence, which clears a tripped bus watchdog and fails on
-    /// a latched hardware error. Default: nothing to do.
-    fn recover(&mut self) -> Result<(), BusError> {
-        Ok(())
-    }
-
-    /// Right before the first cycle: (re-)arm the servos' bus watchdog,
-    /// whose period may have run out while the daemon was still being
-    /// built. Default: nothing to do.
-    fn arm_watchdog(&mut self) -> Result<(), BusError> {
-        Ok(())
-    }
-}
-
-impl LoopBus for crate::servo::DynamixelBus {
-    fn recover(&mut self) -> Result<(), BusError> {
-        self.start_up()
-    }
-
-    fn arm_watchdog(&mut self) -> Result<(), BusError> {
-        crate::servo::DynamixelBus::arm_watchdog(self)
-    }
-}
-
-/// Loop settings, in the controller's units (detector pixels, seconds).
-#[derive(Debug, Clone, PartialEq)]
-pub struct LoopSettings {
-    /// Control period.
-    pub period: Duration,
-    /// Converged below this ‖e‖, px (detector resolution).
-    pub convergence_px: f64,
-    /// ... for this long.
-    pub dwell: Duration,
-    /// Features older than this are not used.
-    pub feature_timeout: Duration,
-    /// Propagate features over their age with ṡ = L·V.
-    pub propagate: bool,
-    /// Reject detections that move a corner more than this, px.
-    pub max_jump_px: f64,
-    /// Minimum camera height above the table, m.
-    pub min_camera_height: f64,
-    /// Joint limit margin, rad.
-    pub limit_margin: f64,
-    /// Consecutive failed bus cycles before fault mode.
-    pub max_bus_errors: u32,
-    /// Servo from the first cycle (sim) instead of waiting for `start`.
-    pub autostart: bool,
-    /// Lockstep: run vision every this many cycles.
-    pub render_every: u32,
-    /// Goal velocity register step, rad/s (error-diffusion dithering); None
-    /// sends the rates as computed.
-    pub velocity_quantum: Option<f64>,
-    /// Scale from config pixels (intrinsics resolution) to detector pixels.
-    pub pixel_scale: [f64; 2],
-    /// First-run guards of `[safety]` (speed scale, table plane, box,
-    /// camera twist and acceleration caps).
-    pub guards: safety::Guards,
-    /// Read the servos' health every this many cycles (0: never): the only
-    /// way to see a servo that rebooted (torque off, watchdog disarmed)
-    /// while it answers the per-cycle traffic normally.
-    pub health_every: u32,
-    /// The start-up sequence arms the bus watchdog: a servo found with it
-    /// disarmed has lost its configuration.
-    pub watchdog_armed: bool,
-    /// `stop` switches torque off: torque off while idle is then expected,
-    /// and the next `start` re-initialises the servos.
-    pub torque_off_on_stop: bool,
-    /// The start-up sequence configured the servos (torque on, watchdog
-    /// armed). False in a dry run, which writes nothing: torque off and a
-    /// disarmed watchdog are then the servos' own state, not a reboot.
-    pub servos_configured: bool,
-}
-
-impl LoopSettings {
-    /// From a validated config; pixel quantities scaled to detector pixels.
-    pub fn from_config(cfg: &Config) -> Self {
-        let [sx, sy] = cfg.pixel_scale();
-        let scale = (sx * sy).sqrt();
-        let i = &cfg.ibvs;
-        Self {
-            period: cfg.control_loop.period(),
-            convergence_px: i.convergence_px * scale,
-            dwell: Duration::from_secs_f64(i.convergence_dwell_s),
-            feature_timeout: Duration::from_secs_f64(i.feature_timeout_s),
-            propagate: i.propagate_features,
-            max_jump_px: cfg.safety.max_corner_jump_px * scale,
-            min_camera_height: cfg.safety.min_camera_height_m,
-            limit_margin: cfg.safety.joint_limit_margin_rad,
-            max_bus_errors: cfg.safety.max_bus_errors,
-            autostart: false,
-            render_every: cfg.sim.render_every.max(1),
-            velocity_quantum: Some(crate::servo::units::VELOCITY_UNIT_RAD_S),
-            pixel_scale: [sx, sy],
-            guards: safety::Guards::from_config(&cfg.safety),
-            health_every: health_every(cfg.servo.health_period_ms, cfg.control_loop.period()),
-            watchdog_armed: cfg.servo.bus_watchdog_ms > 0,
-            torque_off_on_stop: cfg.safety.torque_off_on_stop,
-            servos_configured: true,
-        }
-    }
-}
-
-/// Cycles between health reads for a period in ms (0: off; at least 1).
-fn health_every(period_ms: u32, cycle: Duration) -> u32 {
-    if period_ms == 0 {
-        return 0;
-    }
-    let n = (f64::from(period_ms) / 1e3 / cycle.as_secs_f64()).round();
-    n.clamp(1.0, f64::from(u32::MAX)) as u32
-}
-
-/// When [`ControlLoop::run`] ends (besides the stop flag).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum StopAfter {
-    /// After this many cycles.
-    Iterations(u64),
-    /// After this much loop time (on the loop's clock).
-    Duration(Duration),
-    /// Only on the stop flag.
-    Never,
-}
-
-impl StopAfter {
-    /// Cycles to size the statistics buffers for (capped at ~87 min).
-    fn capacity(&self, period: Duration) -> usize {
-        const MAX: usize = 1 << 20;
-        match *self {
-            StopAfter::Iterations(n) => (n as usize).min(MAX),
-            StopAfter::Duration(d) => {
-                ((d.as_secs_f64() / period.as_secs_f64()) as usize + 16).min(MAX)
-            }
-            StopAfter::Never => MAX,
-        }
-    }
-}
 
 /// Everything the loop is built from.
 #[allow(missing_debug_implementations)]
@@ -176,7 +37,7 @@ pub struct LoopParts {
     /// The shared clock (stepped in lockstep).
     pub clock: Arc<dyn Clock>,
     /// The servo chain.
-    pub bus: Box<dyn LoopBus>,
+    pub bus: Box<dyn JointBus>,
     /// Features from the vision side.
     pub tracker: FeatureTracker,
     /// Lockstep only: the vision pipeline, run synchronously.
@@ -197,37 +58,37 @@ pub struct LoopParts {
 
 /// The control loop.
 pub struct ControlLoop {
-    clock: Arc<dyn Clock>,
-    bus: Box<dyn LoopBus>,
-    tracker: FeatureTracker,
-    vision: Option<VisionPipeline>,
-    vision_flags: VisionFlags,
-    controller: Controller,
-    goal: Goal,
-    supervisor: Supervisor,
-    sink: Box<dyn StateSink>,
-    commands: Option<CommandQueue>,
-    settings: LoopSettings,
-    dither: Dither,
-    guard: safety::GuardState,
-    stats: LoopStats,
-    sequence: u64,
-    next_deadline: Option<Duration>,
-    last_start: Option<Duration>,
-    joints: JointState,
-    depths: Option<[f64; 4]>,
-    bus_errors: u32,
-    stop_requested: bool,
+    pub(super) clock: Arc<dyn Clock>,
+    pub(super) bus: Box<dyn JointBus>,
+    pub(super) tracker: FeatureTracker,
+    pub(super) vision: Option<VisionPipeline>,
+    pub(super) vision_flags: VisionFlags,
+    pub(super) controller: Controller,
+    pub(super) goal: Goal,
+    pub(super) supervisor: Supervisor,
+    pub(super) sink: Box<dyn StateSink>,
+    pub(super) commands: Option<CommandQueue>,
+    pub(super) settings: LoopSettings,
+    pub(super) dither: Dither,
+    pub(super) guard: safety::GuardState,
+    pub(super) stats: LoopStats,
+    pub(super) sequence: u64,
+    pub(super) next_deadline: Option<Duration>,
+    pub(super) last_start: Option<Duration>,
+    pub(super) joints: JointState,
+    pub(super) depths: Option<[f64; 4]>,
+    pub(super) bus_errors: u32,
+    pub(super) stop_requested: bool,
     /// Torque went off by `stop` (torque_off_on_stop): `start` re-inits.
-    torque_released: bool,
+    pub(super) torque_released: bool,
     /// The first cycle has (re-)armed the bus watchdog.
-    watchdog_fed: bool,
+    pub(super) watchdog_fed: bool,
     /// The periodic health read, assembled over HEALTH_PARTS cycles.
-    health: [ServoHealth; N_JOINTS],
+    pub(super) health: [ServoHealth; N_JOINTS],
     /// No piece of this period's health read failed.
-    health_complete: bool,
-    features: Features,
-    last_state: State,
+    pub(super) health_complete: bool,
+    pub(super) features: Features,
+    pub(super) last_state: State,
 }
 
 impl std::fmt::Debug for ControlLoop {
@@ -324,32 +185,58 @@ impl ControlLoop {
         self.shutdown()
     }
 
-    /// Zero velocity on every joint (torque per config), retried a few
+    /// Zero velocity on every joint (torque per config), tried up to three
     /// times: this is the last thing the daemon does to the arm.
     pub fn shutdown(&mut self) -> Result<(), BusError> {
-        let mut last = None;
-        for _ in 0..3 {
-            match self.bus.stop() {
-                Ok(()) => return Ok(()),
-                Err(e) => last = Some(e),
+        let mut result = self.bus.stop();
+        for _ in 1..3 {
+            if result.is_ok() {
+                break;
             }
+            result = self.bus.stop();
         }
-        Err(last.unwrap_or(BusError::Config {
-            field: "stop",
-            reason: "unreachable".into(),
-        }))
+        result
     }
 
-    /// One control cycle (waits for its deadline first).
+    /// One control cycle (waits for its deadline first): the phases below,
+    /// in order. Every mode but `servoing` writes zero velocity, which also
+    /// feeds the servos' bus watchdog.
     pub fn cycle(&mut self) {
+        let tick = self.wait_for_deadline();
+        let mut faults = 0u32;
+        self.arm_watchdog_once(&mut faults);
+        self.run_lockstep_vision();
+        let t_read = Instant::now();
+        let read_ok = self.read_servos(&mut faults);
+        let read_time = t_read.elapsed();
+        let q = self.joints.q;
+        if !safety::all_finite(&q) || !safety::all_finite(&self.joints.qdot) {
+            self.enter_fault(fault::NUMERIC, "non-finite joint state");
+        }
+        let jc = self.controller.arm().jacobian_camera(&q);
+        let error_norm = self.update_features(tick.now, &jc, &mut faults);
+        // After the features: `teach` needs them.
+        self.handle_commands(error_norm);
+        let cmd = self.command(&tick, read_ok, error_norm, &mut faults);
+        let t_write = Instant::now();
+        self.write_servos(&cmd, &mut faults);
+        let bus_time = read_time + t_write.elapsed();
+        if faults & fault::BUS == 0 {
+            self.bus_errors = 0;
+        }
+        self.publish(&tick, &jc, &cmd, error_norm, bus_time, faults);
+    }
+
+    /// Wait for this cycle's absolute deadline. Lateness is measured
+    /// against the deadline the cycle was due at (reported as is, however
+    /// late); then the schedule skips to the latest deadline already
+    /// passed: no burst of catch-up cycles.
+    fn wait_for_deadline(&mut self) -> Tick {
         let period = self.settings.period;
         let mut deadline = *self.next_deadline.get_or_insert_with(|| self.clock.now());
         self.clock.sleep_until(deadline);
         let cpu0 = thread_cpu_time();
         let now = self.clock.now();
-        // Lateness against the deadline this cycle was due at (reported
-        // as is, however late), then skip to the latest deadline already
-        // passed: no burst of catch-up cycles.
         let late = now.saturating_sub(deadline);
         if late > period {
             let skip = (late.as_nanos() / period.as_nanos()) as u32;
@@ -359,13 +246,27 @@ impl ControlLoop {
         self.next_deadline = Some(deadline + period);
         let dt = self.last_start.map_or(period, |t| now.saturating_sub(t));
         self.last_start = Some(now);
-        let mut faults = 0u32;
+        Tick {
+            now,
+            dt,
+            late,
+            cpu0,
+        }
+    }
+
+    /// First cycle only: (re-)arm the servos' bus watchdog, whose period
+    /// may have run out while the daemon was being built.
+    fn arm_watchdog_once(&mut self, faults: &mut u32) {
         if !std::mem::replace(&mut self.watchdog_fed, true)
             && let Err(e) = self.bus.arm_watchdog()
         {
-            self.on_bus_error(&e, &mut faults);
+            self.on_watchdog_arm_error(&e, faults);
         }
+    }
 
+    /// Lockstep: the vision pipeline runs in the loop, every
+    /// `render_every` cycles.
+    fn run_lockstep_vision(&mut self) {
         if let Some(v) = &mut self.vision
             && self
                 .sequence
@@ -373,165 +274,190 @@ impl ControlLoop {
         {
             v.run_once();
         }
+    }
 
-        // Read the servos.
-        let t_read = Instant::now();
-        let read_ok = match self.bus.read_state() {
-            Ok(js) => {
-                self.joints = js;
-                true
-            }
+    /// Sync-read the joint state, and one piece of the periodic health
+    /// read on the first HEALTH_PARTS cycles of each health period (judged
+    /// after the last). False when the state read failed.
+    fn read_servos(&mut self, faults: &mut u32) -> bool {
+        match self.bus.read_state() {
+            Ok(js) => self.joints = js,
             Err(e) => {
-                self.on_bus_error(&e, &mut faults);
-                false
+                self.on_bus_error(&e, faults);
+                return false;
             }
-        };
-        if read_ok && self.settings.health_every > 0 && self.supervisor.mode() != Mode::Fault {
-            // One piece of the health read per cycle on the first
-            // HEALTH_PARTS cycles of each health period; judged after the last.
+        }
+        if self.settings.health_every > 0 && self.supervisor.mode() != Mode::Fault {
             let every = u64::from(self.settings.health_every).max(HEALTH_PARTS as u64);
             let phase = (self.sequence % every) as usize;
             if phase < HEALTH_PARTS {
-                self.read_health_part(phase, &mut faults);
+                self.read_health_part(phase, faults);
             }
         }
-        let read_time = t_read.elapsed();
-        let q = self.joints.q;
-        if !safety::all_finite(&q) || !safety::all_finite(&self.joints.qdot) {
-            self.enter_fault(fault::NUMERIC, "non-finite joint state");
-        }
+        true
+    }
 
-        // Features (propagated with the measured camera twist).
-        let arm = *self.controller.arm();
-        let jc = arm.jacobian_camera(&q);
+    /// The newest features, propagated with the measured camera twist;
+    /// flags for a rejected jump, stale features and vision faults.
+    /// Returns ‖s* − s‖ (NaN before the first measurement).
+    fn update_features(&mut self, now: Duration, jc: &Matrix6x4<f64>, faults: &mut u32) -> f64 {
         let v_meas = jc * SVector::<f64, N_JOINTS>::from_column_slice(&self.joints.qdot);
         let v_meas: [f64; 6] = std::array::from_fn(|i| v_meas[i]);
         let motion = self.depths.as_ref().map(|z| (&v_meas, z));
         let f = self.tracker.update(now, motion);
         self.features = f;
         if f.rejected {
-            faults |= fault::CORNER_JUMP;
+            *faults |= fault::CORNER_JUMP;
         }
-        faults |= self.vision_flags.get();
+        *faults |= self.vision_flags.get();
         let have_features = self.tracker.last_measurement().is_some();
         if have_features && !f.valid {
-            faults |= fault::STALE_FEATURES;
+            *faults |= fault::STALE_FEATURES;
         }
-        let error_norm = if have_features {
+        if have_features {
             error_norm(&self.goal.s_star, &f.s)
         } else {
             f64::NAN
-        };
-
-        // Operator commands (after the features: `teach` needs them).
-        while let Some(cmd) = self.commands.as_mut().and_then(CommandQueue::try_next) {
-            self.handle(cmd, error_norm);
         }
+    }
 
+    /// The mode for this cycle and its joint-rate command: the IBVS step
+    /// through the safety filter while servoing, zero in every other mode.
+    fn command(
+        &mut self,
+        tick: &Tick,
+        read_ok: bool,
+        error_norm: f64,
+        faults: &mut u32,
+    ) -> JointVec {
         // A camera or detector error holds at once: features propagated
         // from before it are not trusted to keep servoing on.
-        let vision_ok = faults & (fault::CAMERA | fault::DETECTOR) == 0;
+        let vision_ok = *faults & (fault::CAMERA | fault::DETECTOR) == 0;
+        let f = self.features;
         let mode = self
             .supervisor
-            .update(now, f.valid && vision_ok, error_norm);
+            .update(tick.now, f.valid && vision_ok, error_norm);
         let mut cmd = [0.0; N_JOINTS];
         if mode == Mode::Servoing && read_ok {
-            match self
-                .controller
-                .step(&q, &f.s, &self.goal, None, dt.as_secs_f64().max(1e-6))
-            {
-                Ok(out) if safety::all_finite(&out.qdot) => {
-                    self.depths = Some(out.depths);
-                    if out.held.iter().any(|&h| h) {
-                        faults |= fault::JOINT_LIMIT;
-                    }
-                    let guarded = safety::guarded(
-                        &arm,
-                        self.controller.limits(),
-                        self.settings.limit_margin,
-                        &self.settings.guards,
-                        &self.guard,
-                        &q,
-                        &out.qdot,
-                        period.as_secs_f64(),
-                    );
-                    // The box shares the minimum-height flag (camera
-                    // position guard); speed/acceleration caps share
-                    // SATURATED.
-                    if guarded.workspace {
-                        faults |= fault::MIN_HEIGHT;
-                    }
-                    if guarded.twist_limited || guarded.accel_limited {
-                        faults |= fault::SATURATED;
-                    }
-                    let filt = guarded.filtered;
-                    if out.saturated || filt.saturated {
-                        faults |= fault::SATURATED;
-                    }
-                    if filt.min_height {
-                        faults |= fault::MIN_HEIGHT;
-                    }
-                    if filt.limit_hold {
-                        faults |= fault::JOINT_LIMIT;
-                    }
-                    cmd = match self.settings.velocity_quantum {
-                        Some(_) => self.dither.quantise(&filt.qdot),
-                        None => filt.qdot,
-                    };
-                }
-                Ok(_) => self.enter_fault(fault::NUMERIC, "controller produced a non-finite rate"),
-                Err(e @ IbvsError::NonFinite { .. }) => {
-                    self.enter_fault(fault::NUMERIC, &e.to_string());
-                }
-                Err(e) => self.enter_fault(fault::NUMERIC, &format!("controller: {e}")),
-            }
+            cmd = self.servo_step(tick.dt, faults);
         }
-        let mode = self.supervisor.mode();
-        if mode != Mode::Servoing {
+        if self.supervisor.mode() != Mode::Servoing {
             cmd = [0.0; N_JOINTS];
             self.dither.reset();
         }
         self.guard.sent(&cmd);
+        cmd
+    }
 
-        // Write.
-        let t_write = Instant::now();
-        let wr = if self.stop_requested {
-            self.stop_requested = false;
+    /// One IBVS step and the safety filter; a non-finite result or a
+    /// controller error is a fault (and a zero command).
+    fn servo_step(&mut self, dt: Duration, faults: &mut u32) -> JointVec {
+        let q = self.joints.q;
+        let out = match self.controller.step(
+            &q,
+            &self.features.s,
+            &self.goal,
+            None,
+            dt.as_secs_f64().max(1e-6),
+        ) {
+            Ok(out) if safety::all_finite(&out.qdot) => out,
+            Ok(_) => {
+                self.enter_fault(fault::NUMERIC, "controller produced a non-finite rate");
+                return [0.0; N_JOINTS];
+            }
+            Err(e @ IbvsError::NonFinite { .. }) => {
+                self.enter_fault(fault::NUMERIC, &e.to_string());
+                return [0.0; N_JOINTS];
+            }
+            Err(e) => {
+                self.enter_fault(fault::NUMERIC, &format!("controller: {e}"));
+                return [0.0; N_JOINTS];
+            }
+        };
+        self.depths = Some(out.depths);
+        if out.held.iter().any(|&h| h) {
+            *faults |= fault::JOINT_LIMIT;
+        }
+        let guarded = safety::guarded(
+            self.controller.arm(),
+            self.controller.limits(),
+            self.settings.limit_margin,
+            &self.settings.guards,
+            &self.guard,
+            &q,
+            &out.qdot,
+            self.settings.period.as_secs_f64(),
+        );
+        // The box shares the minimum-height flag (camera position guard);
+        // speed/acceleration caps share SATURATED.
+        if guarded.workspace {
+            *faults |= fault::MIN_HEIGHT;
+        }
+        if guarded.twist_limited || guarded.accel_limited {
+            *faults |= fault::SATURATED;
+        }
+        let filt = guarded.filtered;
+        if out.saturated || filt.saturated {
+            *faults |= fault::SATURATED;
+        }
+        if filt.min_height {
+            *faults |= fault::MIN_HEIGHT;
+        }
+        if filt.limit_hold {
+            *faults |= fault::JOINT_LIMIT;
+        }
+        match self.settings.velocity_quantum {
+            Some(_) => self.dither.quantise(&filt.qdot),
+            None => filt.qdot,
+        }
+    }
+
+    /// Sync-write the goal velocities (or the bus's own stop, when `stop`
+    /// asked for it).
+    fn write_servos(&mut self, cmd: &JointVec, faults: &mut u32) {
+        let wr = if std::mem::take(&mut self.stop_requested) {
             self.bus.stop()
         } else {
-            self.bus.write_velocities(&cmd)
+            self.bus.write_velocities(cmd)
         };
         if let Err(e) = wr {
-            self.on_bus_error(&e, &mut faults);
+            self.on_bus_error(&e, faults);
         }
-        let bus_time = read_time + t_write.elapsed();
-        if faults & fault::BUS == 0 {
-            self.bus_errors = 0;
-        }
+    }
 
-        // Publish.
+    /// Publish this cycle's [`State`] and add it to the statistics.
+    fn publish(
+        &mut self,
+        tick: &Tick,
+        jc: &Matrix6x4<f64>,
+        cmd: &JointVec,
+        error_norm: f64,
+        bus_time: Duration,
+        faults: u32,
+    ) {
         let mode = self.supervisor.mode();
-        faults |= self.supervisor.latched_faults();
-        let twist = jc * SVector::<f64, N_JOINTS>::from_column_slice(&cmd);
+        let faults = faults | self.supervisor.latched_faults();
+        let twist = jc * SVector::<f64, N_JOINTS>::from_column_slice(cmd);
+        let f = self.features;
         let state = State {
             version: State::VERSION,
             mode: mode as u8,
             features_valid: u8::from(f.valid),
             _pad: [0; 2],
             sequence: self.sequence,
-            time_ns: now.as_nanos() as u64,
+            time_ns: tick.now.as_nanos() as u64,
             faults,
             overruns: self.stats.overruns as u32,
-            q,
+            q: self.joints.q,
             qdot_measured: self.joints.qdot,
-            qdot_command: cmd,
+            qdot_command: *cmd,
             camera_twist: std::array::from_fn(|i| twist[i]),
             corners: f.s,
             desired: self.goal.s_star,
             feature_age: secs(f.age),
             error_norm,
-            period: secs(dt),
-            jitter: secs(late),
+            period: secs(tick.dt),
+            jitter: secs(tick.late),
             bus_time: secs(bus_time),
             inference_time: secs(f.inference),
         };
@@ -542,9 +468,9 @@ impl ControlLoop {
         st.cycles += 1;
         st.mode_cycles[usize::from(state.mode).min(4)] += 1;
         if self.sequence > 0 {
-            st.period.push(secs(dt));
+            st.period.push(secs(tick.dt));
         }
-        st.lateness.push(secs(late));
+        st.lateness.push(secs(tick.late));
         st.bus.push(secs(bus_time));
         if f.fresh && !f.rejected {
             st.inference.push(secs(f.inference));
@@ -552,255 +478,30 @@ impl ControlLoop {
         if f.valid {
             st.feature_age.push(secs(f.age));
         }
-        st.cpu.push(secs(thread_cpu_time().saturating_sub(cpu0)));
+        st.cpu
+            .push(secs(thread_cpu_time().saturating_sub(tick.cpu0)));
         self.sequence += 1;
     }
 
-    fn enter_fault(&mut self, flags: u32, why: &str) {
+    pub(super) fn enter_fault(&mut self, flags: u32, why: &str) {
         if self.supervisor.mode() != Mode::Fault {
             tracing::error!("fault: {why}; zero velocity until `ctl start`");
         }
         self.supervisor.fault(flags);
     }
-
-    /// On a bus fault, read the servos' health once to say why (a tripped
-    /// watchdog, a latched hardware error). Slow (one long transaction),
-    /// so only on entering fault.
-    fn diagnose(&mut self) -> u32 {
-        let mut flags = 0;
-        match self.bus.health() {
-            Ok(h) => {
-                for s in h {
-                    if s.bus_watchdog < 0 {
-                        flags |= fault::WATCHDOG;
-                        tracing::error!("servo {}: bus watchdog tripped", s.id);
-                    }
-                    if s.hardware_error != 0 {
-                        flags |= fault::SERVO_HARDWARE;
-                        tracing::error!("servo {}: hardware error {:#04x}", s.id, s.hardware_error);
-                    }
-                    if !s.torque_enabled && !self.torque_released && self.settings.servos_configured
-                    {
-                        flags |= fault::SERVO_RESET;
-                        tracing::error!("servo {}: torque off (rebooted or power glitch?)", s.id);
-                    }
-                }
-            }
-            Err(e) => tracing::error!("servo health unreadable: {e}"),
-        }
-        flags
-    }
-
-    /// The periodic health read: a latched hardware error, a tripped or
-    /// disarmed watchdog, or torque off that the daemon did not ask for
-    /// (a reboot or power glitch resets a servo's RAM) is a fault. A
-    /// failed read counts as a failed bus cycle.
-    fn read_health_part(&mut self, part: usize, faults: &mut u32) {
-        if part == 0 {
-            self.health_complete = true;
-        }
-        let mut h = self.health;
-        let r = self.bus.health_part(part, &mut h);
-        self.health = h;
-        match r {
-            Err(e) => {
-                // This period's picture is incomplete: judge nothing.
-                self.health_complete = false;
-                self.on_bus_error(&e, faults);
-            }
-            Ok(()) if part + 1 == HEALTH_PARTS && self.health_complete => {
-                // Judged once; a period whose part 0 is skipped (failed
-                // state read, fault mode) judges nothing.
-                self.health_complete = false;
-                self.check_health(h, faults);
-            }
-            Ok(()) => {}
-        }
-    }
-
-    fn check_health(&mut self, health: [ServoHealth; N_JOINTS], faults: &mut u32) {
-        let torque_may_be_off = self.torque_released || !self.settings.servos_configured;
-        let mut flags = 0;
-        let mut why = Vec::new();
-        for s in health {
-            if s.hardware_error != 0 {
-                flags |= fault::SERVO_HARDWARE;
-                why.push(format!(
-                    "servo {}: hardware error {:#04x}",
-                    s.id, s.hardware_error
-                ));
-            }
-            if s.bus_watchdog < 0 {
-                flags |= fault::WATCHDOG;
-                why.push(format!("servo {}: bus watchdog tripped", s.id));
-            } else if self.settings.watchdog_armed
-                && self.settings.servos_configured
-                && s.bus_watchdog == 0
-            {
-                flags |= fault::SERVO_RESET;
-                why.push(format!(
-                    "servo {}: bus watchdog disarmed (rebooted or power glitch?)",
-                    s.id
-                ));
-            }
-            if !s.torque_enabled && !torque_may_be_off && s.hardware_error == 0 {
-                flags |= fault::SERVO_RESET;
-                why.push(format!(
-                    "servo {}: torque off (rebooted or power glitch?)",
-                    s.id
-                ));
-            }
-        }
-        if flags != 0 {
-            *faults |= flags;
-            self.enter_fault(flags, &why.join("; "));
-        }
-    }
-
-    /// A failed transaction. Cycles with any failure count towards
-    /// `max_bus_errors` in a row (a read that works while every write is
-    /// refused is still a failing bus).
-    fn on_bus_error(&mut self, e: &BusError, faults: &mut u32) {
-        if *faults & fault::BUS == 0 {
-            self.bus_errors += 1;
-        }
-        *faults |= fault::BUS;
-        let give_up = self.bus_errors >= self.settings.max_bus_errors
-            || matches!(e, BusError::FailureBudgetExhausted { .. });
-        if is_hardware_alert(e) {
-            *faults |= fault::SERVO_HARDWARE;
-            self.enter_fault(fault::SERVO_HARDWARE, &e.to_string());
-        } else if give_up || matches!(e, BusError::GoalRefused { .. }) {
-            // A refused goal means the servo is in a state (tripped
-            // watchdog, torque off, hardware error) where it will not move,
-            // and that state shows in its health block. If the health block
-            // shows none, the read-back was a late reply of an earlier
-            // transaction (a loaded host): line noise, counted like any
-            // other failed cycle until the budget runs out.
-            let why = if self.supervisor.mode() != Mode::Fault {
-                self.diagnose()
-            } else {
-                0
-            };
-            if give_up || why != 0 {
-                *faults |= why;
-                self.enter_fault(fault::BUS | why, &e.to_string());
-            } else {
-                tracing::warn!("bus: {e} (servo health is fine: taken for a stale reply)");
-            }
-        } else if self.bus_errors == 1 {
-            tracing::warn!("bus: {e}");
-        }
-    }
-
-    fn handle(&mut self, cmd: PendingCommand, error_norm: f64) {
-        let PendingCommand { request, reply, .. } = cmd;
-        let r = match request {
-            Request::Start if self.supervisor.mode() == Mode::Fault => match self.bus.recover() {
-                Ok(()) => {
-                    self.bus_errors = 0;
-                    self.torque_released = false;
-                    self.supervisor.start();
-                    Reply::ok("fault cleared (servos restarted); servoing")
-                }
-                Err(e) => Reply::refused(format!("still in fault: servo restart failed: {e}")),
-            },
-            Request::Start if self.torque_released => match self.bus.recover() {
-                Ok(()) => {
-                    self.torque_released = false;
-                    self.supervisor.start();
-                    Reply::ok("servos re-initialised (torque on); servoing")
-                }
-                Err(e) => {
-                    self.enter_fault(fault::BUS, &format!("servo restart failed: {e}"));
-                    Reply::refused(format!("servo restart failed: {e}"))
-                }
-            },
-            Request::Start => {
-                self.supervisor.start();
-                Reply::ok("servoing")
-            }
-            Request::Stop | Request::Hold if self.supervisor.mode() == Mode::Fault => {
-                self.stop_requested = matches!(request, Request::Stop);
-                Reply::ok("zero velocity; still in fault (`start` clears it)")
-            }
-            Request::Stop => {
-                self.supervisor.idle();
-                self.stop_requested = true;
-                self.torque_released |= self.settings.torque_off_on_stop;
-                Reply::ok("stopped")
-            }
-            Request::Hold => {
-                self.supervisor.idle();
-                Reply::ok("holding pose (idle)")
-            }
-            Request::Teach => {
-                if self.features.valid {
-                    self.goal.s_star = self.features.s;
-                    if let Some(z) = self.depths {
-                        self.goal.z_star = z;
-                    }
-                    Reply::ok("goal = current corners")
-                } else {
-                    Reply::refused("no valid features to teach")
-                }
-            }
-            Request::SetDesired { corners } => {
-                let k = self.controller.intrinsics();
-                let [sx, sy] = self.settings.pixel_scale;
-                let mut s = [0.0; 8];
-                let mut bad = None;
-                for (i, c) in corners.iter().enumerate() {
-                    let (u, v) = (c[0] * sx, c[1] * sy);
-                    let inside = u.is_finite()
-                        && v.is_finite()
-                        && (0.0..=f64::from(k.width)).contains(&u)
-                        && (0.0..=f64::from(k.height)).contains(&v);
-                    if !inside && bad.is_none() {
-                        bad = Some(i);
-                    }
-                    s[2 * i] = u;
-                    s[2 * i + 1] = v;
-                }
-                match bad {
-                    Some(i) => Reply::refused(format!(
-                        "corner {} ({}, {}) is outside the {}x{} image (config pixels)",
-                        i + 1,
-                        corners[i][0],
-                        corners[i][1],
-                        (f64::from(k.width) / sx).round(),
-                        (f64::from(k.height) / sy).round()
-                    )),
-                    None => {
-                        self.goal.s_star = s;
-                        Reply::ok("new goal set")
-                    }
-                }
-            }
-            Request::Status => Reply {
-                ok: true,
-                message: mode_name(self.supervisor.mode()).into(),
-                status: Some(StatusReport {
-                    mode: mode_name(self.supervisor.mode()).into(),
-                    error_norm_px: error_norm,
-                    sequence: self.sequence,
-                    faults: self.last_state.faults,
-                    q: self.joints.q,
-                    feature_age_s: secs(self.features.age),
-                }),
-            },
-        };
-        reply.send(r);
-    }
 }
 
-/// A hardware alert anywhere in the error (also inside an exhausted budget).
-fn is_hardware_alert(e: &BusError) -> bool {
-    match e {
-        BusError::Status { hardware_alert, .. } => *hardware_alert,
-        BusError::FailureBudgetExhausted { last, .. } => is_hardware_alert(last),
-        _ => false,
-    }
+/// When a cycle started and how late.
+#[derive(Debug, Clone, Copy)]
+struct Tick {
+    /// The clock at the start of the cycle (after the wait).
+    now: Duration,
+    /// Since the previous cycle's start (one period for the first).
+    dt: Duration,
+    /// Behind the deadline the cycle was due at.
+    late: Duration,
+    /// The thread's CPU time at the start.
+    cpu0: Duration,
 }
 
 /// ‖s* − s‖.
@@ -822,6 +523,7 @@ mod tests {
 
     use super::*;
     use crate::clock::StepClock;
+    use crate::config::Config;
     use crate::control::sink::SharedVecSink;
     use crate::mailbox::mailbox;
 
@@ -865,7 +567,6 @@ mod tests {
             }))
         }
     }
-    impl LoopBus for FakeBus {}
 
     fn control_loop(refuse: u32, watchdog: i8) -> ControlLoop {
         let cfg = Config::embedded_sim().unwrap();

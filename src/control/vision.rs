@@ -23,7 +23,7 @@ use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use crate::camera::{Camera, CameraError, Frame};
+use crate::camera::{Camera, CameraError, CameraOpener, Frame};
 use crate::clock::Clock;
 use crate::detect::KeypointDetector;
 use crate::ibvs::match_cyclic;
@@ -80,9 +80,6 @@ impl VisionFlags {
         counter.fetch_add(1, Ordering::Relaxed);
     }
 }
-
-/// Opens the camera again, from scratch, after it failed.
-pub type CameraOpener = Box<dyn FnMut() -> Result<Box<dyn Camera>, CameraError> + Send>;
 
 /// How a failing camera is reopened ([`VisionPipeline::set_reopen`]).
 pub struct Reopen {

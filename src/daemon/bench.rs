@@ -109,7 +109,7 @@ pub fn run(
     stop.store(true, Ordering::Relaxed);
     let timer = timer
         .join()
-        .map_err(|_| DaemonError::Unsupported("timer thread panicked".into()))?;
+        .map_err(|_| DaemonError::ThreadPanicked("timer"))?;
     Ok(BenchResult {
         control: control?,
         timer,

@@ -52,8 +52,10 @@ pub trait KeypointDetector: Send {
     /// Detector kind for logs and telemetry.
     fn name(&self) -> &str;
 }
-pub mod onnx;
-
 pub mod apriltag;
+pub mod faulty;
+pub mod onnx;
 pub mod quad;
 pub mod truth;
+
+pub use faulty::{DetectorFaults, FaultyDetector};

@@ -6,10 +6,12 @@
 //! the kinematics' business, ticks and units are the driver's.
 
 pub mod control_table;
+pub mod dry_run;
 pub mod dynamixel;
 pub mod status;
 pub mod units;
 
+pub use dry_run::DryRunBus;
 pub use dynamixel::{BusStats, DynamixelBus, DynamixelConfig};
 
 /// Number of arm joints (OpenMANIPULATOR-X: ids 11–14).
@@ -44,28 +46,75 @@ pub struct ServoHealth {
     pub temperature: f64,
 }
 
-/// Why a bus operation failed. Every variant names the servo where one is
-/// to blame, so an operator can find the cable.
+/// A driver configuration value is invalid (nothing was sent).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("servo config '{field}': {reason}")]
+pub struct ConfigError {
+    /// Config field.
+    pub field: &'static str,
+    /// What is wrong with its value.
+    pub reason: String,
+}
+
+/// A step of the start-up sequence failed for one servo.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("servo {id}: start-up step '{step}' failed: {reason}")]
+pub struct StartupError {
+    /// Dynamixel id.
+    pub id: u8,
+    /// Which step (ping, model check, torque off, …): one of
+    /// [`dynamixel::step`].
+    pub step: &'static str,
+    /// What went wrong.
+    pub reason: String,
+}
+
+/// Why the servo chain could not be opened: a bad setting, a port that
+/// would not open, or a servo that failed its start-up sequence.
 #[derive(Debug, thiserror::Error)]
-pub enum BusError {
+pub enum OpenError {
+    /// A driver setting is invalid; the port was not touched.
+    #[error(transparent)]
+    Config(#[from] ConfigError),
     /// The serial port could not be opened or configured.
     #[error("servo bus {port}: cannot open: {reason}")]
-    Open {
+    Port {
         /// Port path.
         port: String,
         /// What went wrong.
         reason: String,
     },
-    /// A step of the start-up sequence failed for one servo.
-    #[error("servo {id}: start-up step '{step}' failed: {reason}")]
-    Startup {
-        /// Dynamixel id.
-        id: u8,
-        /// Which step (ping, model check, torque off, …).
-        step: &'static str,
-        /// What went wrong.
-        reason: String,
-    },
+    /// A servo failed the start-up sequence.
+    #[error(transparent)]
+    Startup(#[from] StartupError),
+}
+
+impl OpenError {
+    /// The servo to blame, where one is known.
+    pub fn servo_id(&self) -> Option<u8> {
+        match self {
+            Self::Startup(e) => Some(e.id),
+            Self::Config(_) | Self::Port { .. } => None,
+        }
+    }
+}
+
+/// Why a gripper move failed.
+#[derive(Debug, thiserror::Error)]
+pub enum GripperError {
+    /// The config names no gripper servo.
+    #[error("servo config 'gripper_id': no gripper configured")]
+    NotConfigured,
+    /// The write failed.
+    #[error(transparent)]
+    Bus(#[from] BusError),
+}
+
+/// Why a transaction of the running bus failed (a cycle's read or write,
+/// a health read, a stop). Every variant names the servo where one is to
+/// blame, so an operator can find the cable.
+#[derive(Debug, thiserror::Error)]
+pub enum BusError {
     /// A servo did not answer before the cycle's deadline.
     #[error("servo {id}: no reply before the cycle deadline")]
     Timeout {
@@ -93,14 +142,6 @@ pub enum BusError {
     /// Any other I/O failure.
     #[error("servo bus: {0}")]
     Io(#[from] std::io::Error),
-    /// A driver configuration value is invalid (nothing was sent).
-    #[error("servo config '{field}': {reason}")]
-    Config {
-        /// Config field.
-        field: &'static str,
-        /// What is wrong with its value.
-        reason: String,
-    },
     /// A commanded joint velocity was not a finite number.
     #[error("servo {id}: goal velocity {value} is not finite")]
     InvalidGoal {
@@ -135,14 +176,23 @@ impl BusError {
     /// The servo to blame, where one is known.
     pub fn servo_id(&self) -> Option<u8> {
         match self {
-            Self::Startup { id, .. }
-            | Self::Timeout { id }
+            Self::Timeout { id }
             | Self::Protocol { id, .. }
             | Self::Status { id, .. }
             | Self::InvalidGoal { id, .. }
             | Self::GoalRefused { id, .. } => Some(*id),
             Self::FailureBudgetExhausted { last, .. } => last.servo_id(),
-            Self::Open { .. } | Self::Io(_) | Self::Config { .. } => None,
+            Self::Io(_) => None,
+        }
+    }
+
+    /// A hardware alert anywhere in the error (also inside an exhausted
+    /// budget): a servo has latched a hardware error.
+    pub fn is_hardware_alert(&self) -> bool {
+        match self {
+            Self::Status { hardware_alert, .. } => *hardware_alert,
+            Self::FailureBudgetExhausted { last, .. } => last.is_hardware_alert(),
+            _ => false,
         }
     }
 }
@@ -179,6 +229,20 @@ pub trait JointBus: Send {
         if part == 0 {
             *out = self.health()?;
         }
+        Ok(())
+    }
+
+    /// Bring the chain back after a fault (operator `start`): re-run the
+    /// start-up sequence, which clears a tripped bus watchdog and fails on
+    /// a latched hardware error. Default: nothing to do.
+    fn recover(&mut self) -> Result<(), StartupError> {
+        Ok(())
+    }
+
+    /// Right before the first cycle: (re-)arm the servos' bus watchdog,
+    /// whose period may have run out while the daemon was still being
+    /// built. Default: nothing to do.
+    fn arm_watchdog(&mut self) -> Result<(), StartupError> {
         Ok(())
     }
 }

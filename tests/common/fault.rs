@@ -24,7 +24,8 @@ use ibvs_sim::servos::{GoalItem, GoalSource};
 use ibvsd::config::Config;
 use ibvsd::control::sink::SharedVecSink;
 use ibvsd::ctl::{self, Reply, Request};
-use ibvsd::daemon::{Daemon, DetectorFaults, RunOptions};
+use ibvsd::daemon::{Daemon, RunOptions};
+use ibvsd::detect::DetectorFaults;
 use ibvsd::telemetry::{Mode, State};
 
 /// Control period of the embedded sim config.

@@ -4,23 +4,22 @@
 //! servo on a pty (the mock models a correct XM430 only, so it can neither
 //! report another model nor refuse an EEPROM write after torque off).
 
-
 use std::io::{Read, Write};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
+use crate::common::servo::*;
 use ibvs_sim::servos::protocol::{self, Packet, ParseEvent, Parser, inst};
 use ibvs_sim::servos::{ChainConfig, hw_error};
 use ibvsd::servo::dynamixel::step;
-use ibvsd::servo::{BusError, DynamixelBus, DynamixelConfig};
+use ibvsd::servo::{DynamixelBus, DynamixelConfig, OpenError, StartupError};
 use serialport::{SerialPort, TTYPort};
-use crate::common::servo::*;
 
 fn startup_err(cfg: DynamixelConfig) -> (u8, &'static str, String) {
     match DynamixelBus::open(cfg) {
-        Err(BusError::Startup { id, step, reason }) => (id, step, reason),
+        Err(OpenError::Startup(StartupError { id, step, reason })) => (id, step, reason),
         other => panic!("expected a start-up error, got {other:?}"),
     }
 }

@@ -1,24 +1,21 @@
-//! Fault-injecting wrappers around the daemon's camera and detector, for the
-//! fault campaign (tests/it/fault/) and the soak run.
+//! A fault-injecting wrapper around any camera, for the fault campaign
+//! (tests/it/fault/) and the soak run.
 //!
 //! The camera's fault *state* is the sim crate's
 //! [`CameraFaultHandle`](ibvs_sim::camera_fault::CameraFaultHandle), the one
 //! place camera faults are injected from; [`FaultyCamera`] is what makes a
 //! real source (sim renderer, stamp camera, V4L2, replay) misbehave
-//! accordingly. [`DetectorFaults`] makes the detector fail or swaps in
-//! another one (a broken ONNX model) mid-run.
+//! accordingly.
 
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 use std::time::Duration;
 
 use ibvs_sim::camera_fault::{CameraFault, CameraFaultHandle};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::camera::{Camera, CameraError, Frame};
+use super::{Camera, CameraError, CameraOpener, Frame};
 use crate::clock::Clock;
-use crate::detect::{DetectError, Detection, KeypointDetector};
 
 /// A camera that misbehaves as its [`CameraFaultHandle`] says.
 pub struct FaultyCamera {
@@ -117,12 +114,12 @@ impl Camera for FaultyCamera {
 /// An opener for a [`FaultyCamera`] around what `open` opens: refused
 /// while the handle says the device is disconnected.
 pub fn faulty_opener(
-    mut open: crate::control::vision::CameraOpener,
+    mut open: CameraOpener,
     faults: CameraFaultHandle,
     clock: Arc<dyn Clock>,
     timeout: Duration,
     seed: u64,
-) -> crate::control::vision::CameraOpener {
+) -> CameraOpener {
     let mut opens = 0u64;
     Box::new(move || {
         if faults.get() == CameraFault::Disconnect {
@@ -142,83 +139,4 @@ pub fn faulty_opener(
             seed.wrapping_add(opens),
         )) as Box<dyn Camera>)
     })
-}
-
-/// Fault hook of a [`FaultyDetector`]: cheap to clone, usable from any
-/// thread.
-#[derive(Clone, Default)]
-pub struct DetectorFaults {
-    fail: Arc<AtomicBool>,
-    replacement: Arc<Mutex<Option<Box<dyn KeypointDetector>>>>,
-}
-
-impl std::fmt::Debug for DetectorFaults {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("DetectorFaults")
-            .field("fail", &self.fail.load(Ordering::Relaxed))
-            .finish_non_exhaustive()
-    }
-}
-
-impl DetectorFaults {
-    /// A healthy hook.
-    pub fn new() -> Self {
-        Self::default()
-    }
-
-    /// While set, every detection is an inference error.
-    pub fn set_failing(&self, fail: bool) {
-        self.fail.store(fail, Ordering::Release);
-    }
-
-    /// From the next frame on, detect with `detector` instead (e.g. an
-    /// ONNX model that outputs NaN).
-    pub fn replace_with(&self, detector: Box<dyn KeypointDetector>) {
-        if let Ok(mut slot) = self.replacement.lock() {
-            *slot = Some(detector);
-        }
-    }
-}
-
-/// A detector that fails or is replaced as its [`DetectorFaults`] says.
-pub struct FaultyDetector {
-    inner: Box<dyn KeypointDetector>,
-    faults: DetectorFaults,
-}
-
-impl std::fmt::Debug for FaultyDetector {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("FaultyDetector")
-            .field("inner", &self.inner.name())
-            .finish_non_exhaustive()
-    }
-}
-
-impl FaultyDetector {
-    /// Wrap `inner`.
-    pub fn new(inner: Box<dyn KeypointDetector>, faults: DetectorFaults) -> Self {
-        Self { inner, faults }
-    }
-}
-
-impl KeypointDetector for FaultyDetector {
-    fn detect(&mut self, frame: &Frame) -> Result<Option<Detection>, DetectError> {
-        if let Ok(mut slot) = self.faults.replacement.try_lock()
-            && let Some(d) = slot.take()
-        {
-            tracing::info!("detector replaced: {} -> {}", self.inner.name(), d.name());
-            self.inner = d;
-        }
-        if self.faults.fail.load(Ordering::Acquire) {
-            return Err(DetectError::Inference {
-                detector: self.inner.name().to_owned(),
-                reason: "injected failure".into(),
-            });
-        }
-        self.inner.detect(frame)
-    }
-
-    fn name(&self) -> &str {
-        self.inner.name()
-    }
 }
