@@ -1,4 +1,6 @@
 //! Timestamped keypoints: what the vision thread hands the control thread.
+//! [`Pixel`] and the corner-order rule come from the bottom crate
+//! ([`ibvs_core::corners`]), shared with the renderer.
 //!
 //! Corners are in the paper's order (TL, TR, BR, BL by image position, see
 //! DESIGN.md) and in *pixel* coordinates of the image the detector saw, in
@@ -8,11 +10,7 @@
 
 use std::time::Duration;
 
-/// Number of tracked corners (a planar quadrilateral target).
-pub const N_CORNERS: usize = 4;
-
-/// One pixel position (u right, v down).
-pub type Pixel = [f64; 2];
+pub use ibvs_core::corners::{N_CORNERS, Pixel, first_corner, order_corners};
 
 /// The four ordered corners from one frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -55,64 +53,9 @@ impl Keypoints {
     }
 }
 
-/// Index of the corner that DESIGN.md calls corner 1: smallest u + v, ties
-/// broken by smaller v.
-pub fn first_corner(corners: &[Pixel; N_CORNERS]) -> usize {
-    let mut best = 0;
-    for i in 1..N_CORNERS {
-        let (a, b) = (corners[i], corners[best]);
-        let (sa, sb) = (a[0] + a[1], b[0] + b[1]);
-        if sa < sb || (sa == sb && a[1] < b[1]) {
-            best = i;
-        }
-    }
-    best
-}
-
-/// Put four corners of a convex quadrilateral into the contract order:
-/// corner 1 as in [`first_corner`], then clockwise as seen in the image
-/// (y down).
-pub fn order_corners(corners: [Pixel; N_CORNERS]) -> [Pixel; N_CORNERS] {
-    let cx = corners.iter().map(|c| c[0]).sum::<f64>() / N_CORNERS as f64;
-    let cy = corners.iter().map(|c| c[1]).sum::<f64>() / N_CORNERS as f64;
-    // Clockwise in an image with y down is increasing atan2(v, u).
-    let mut sorted = corners;
-    sorted.sort_by(|a, b| {
-        let ta = (a[1] - cy).atan2(a[0] - cx);
-        let tb = (b[1] - cy).atan2(b[0] - cx);
-        ta.total_cmp(&tb)
-    });
-    let start = first_corner(&sorted);
-    std::array::from_fn(|i| sorted[(start + i) % N_CORNERS])
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn orders_a_shuffled_rectangle() {
-        let tl = [10.0, 20.0];
-        let tr = [100.0, 22.0];
-        let br = [98.0, 80.0];
-        let bl = [12.0, 78.0];
-        for perm in [[br, tl, bl, tr], [bl, br, tr, tl], [tl, tr, br, bl]] {
-            assert_eq!(order_corners(perm), [tl, tr, br, bl]);
-        }
-    }
-
-    #[test]
-    fn diamond_tie_breaks_on_smaller_v() {
-        // A square rotated 45°: top and left corners tie on u + v? Pick a
-        // configuration where two corners have equal u + v.
-        let top = [50.0, 0.0];
-        let left = [0.0, 50.0];
-        let bottom = [50.0, 100.0];
-        let right = [100.0, 50.0];
-        let o = order_corners([bottom, right, left, top]);
-        assert_eq!(o[0], top, "tie on u+v goes to the smaller v");
-        assert_eq!(o, [top, right, bottom, left]);
-    }
 
     #[test]
     fn feature_vector_interleaves() {

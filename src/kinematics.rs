@@ -7,11 +7,11 @@
 //! 4-joint hot path uses fixed-size nalgebra types and never allocates;
 //! any other chain length works the same way.
 
-use nalgebra::{IsometryMatrix3, Matrix3, Rotation3, SMatrix, Translation3, Vector3};
+use nalgebra::{Matrix3, Rotation3, SMatrix, Translation3, Vector3};
 use thiserror::Error;
 
 /// A rigid transform (rotation matrix + translation).
-pub type Pose = IsometryMatrix3<f64>;
+pub use ibvs_core::camera::Pose;
 
 /// Number of joints of the OpenMANIPULATOR-X arm (the gripper is not a joint).
 pub const OMX_JOINTS: usize = 4;

@@ -20,6 +20,7 @@
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
+use ibvs_core::ipc::Ipc;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
@@ -108,31 +109,23 @@ pub enum ArmServiceError {
     Timeout { service: String, timeout: Duration },
 }
 
-type Ipc = ipc_threadsafe::Service;
 type Factory = PortFactory<Ipc, ArmSample, ()>;
 
 /// Create-or-open the service with the settings both sides share.
 fn open_service(service: &str, node_name: &str) -> Result<(Node<Ipc>, Factory), ArmServiceError> {
-    let name = ServiceName::new(service).map_err(|e| ArmServiceError::ServiceName {
-        service: service.into(),
-        reason: format!("{e:?}"),
+    use ibvs_core::ipc::NodeError;
+    let (name, node) = ibvs_core::ipc::node(service, node_name).map_err(|e| match e {
+        NodeError::ServiceName { service, reason } => {
+            ArmServiceError::ServiceName { service, reason }
+        }
+        NodeError::Node {
+            service, reason, ..
+        } => ArmServiceError::Node { service, reason },
     })?;
-    let node_err = |reason: String| ArmServiceError::Node {
-        service: service.into(),
-        reason,
-    };
-    let node_name = NodeName::new(node_name).map_err(|e| node_err(format!("{e:?}")))?;
-    let node = NodeBuilder::new()
-        .name(&node_name)
-        .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<Ipc>()
-        .map_err(|e| node_err(e.to_string()))?;
     // Another process may be creating or removing the same service right
-    // now (SystemInFlux, IsMarkedForDestruction): retry briefly.
-    let deadline = Instant::now() + Duration::from_secs(2);
-    loop {
-        let r = node
-            .service_builder(&name)
+    // now: retried briefly.
+    let factory = ibvs_core::ipc::retry_in_flux(|| {
+        node.service_builder(&name)
             .publish_subscribe::<ArmSample>()
             .enable_safe_overflow(true)
             .history_size(1)
@@ -140,34 +133,13 @@ fn open_service(service: &str, node_name: &str) -> Result<(Node<Ipc>, Factory), 
             .max_subscribers(MAX_SUBSCRIBERS)
             .max_publishers(1)
             .max_nodes(MAX_NODES)
-            .open_or_create();
-        match r {
-            Ok(factory) => return Ok((node, factory)),
-            Err(e) if Instant::now() < deadline && transient(&e) => {
-                std::thread::sleep(Duration::from_millis(10));
-            }
-            Err(e) => {
-                return Err(ArmServiceError::Service {
-                    service: service.into(),
-                    reason: e.to_string(),
-                });
-            }
-        }
-    }
-}
-
-fn transient(
-    e: &iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenOrCreateError,
-) -> bool {
-    use iceoryx2::service::builder::publish_subscribe::{
-        PublishSubscribeOpenError as O, PublishSubscribeOpenOrCreateError as E,
-    };
-    matches!(
-        e,
-        E::SystemInFlux
-            | E::PublishSubscribeOpenError(O::IsMarkedForDestruction)
-            | E::PublishSubscribeOpenError(O::HangsInCreation)
-    )
+            .open_or_create()
+    })
+    .map_err(|e| ArmServiceError::Service {
+        service: service.into(),
+        reason: e.to_string(),
+    })?;
+    Ok((node, factory))
 }
 
 /// Publishes the mock arm's true joint state.

@@ -11,9 +11,7 @@
 //! the motor model, the bus watchdog and the camera exposure all advance
 //! together, exactly one control period per cycle.
 
-pub mod time;
-
-pub use time::{ManualTime, SystemMonotonic, TimeSource};
+pub use ibvs_core::time::{StepClock, SystemMonotonic, TimeSource};
 pub mod arm_service;
 pub mod camera_fault;
 pub mod fault;

@@ -1,6 +1,7 @@
 //! Intrinsic calibration: OpenCV's calibrateCamera (Zhang's method with
 //! Levenberg–Marquardt refinement) over every view with a detected board.
 
+use ibvs_core::camera::Intrinsics;
 use opencv::calib3d;
 use opencv::core::{Mat, Point2f, Point3f, Size, TermCriteria, TermCriteria_Type, Vector};
 use opencv::prelude::*;
@@ -16,18 +17,10 @@ pub const MIN_VIEWS: usize = 5;
 /// The fitted camera.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct IntrinsicsFit {
-    /// Focal length along u, px.
-    pub fx: f64,
-    /// Focal length along v, px.
-    pub fy: f64,
-    /// Principal point u, px (continuous convention).
-    pub u0: f64,
-    /// Principal point v, px.
-    pub v0: f64,
-    /// Image width the fit is for, px.
-    pub width: u32,
-    /// Image height, px.
-    pub height: u32,
+    /// The pinhole part (fx, fy, u0, v0 in px, continuous convention) for
+    /// the image size of the fit; written at the top level of the JSON.
+    #[serde(flatten)]
+    pub camera: Intrinsics,
     /// k1, k2, p1, p2, k3 (OpenCV order).
     pub distortion: [f64; 5],
     /// RMS reprojection error over every corner of every view, px.
@@ -117,12 +110,14 @@ pub fn calibrate_intrinsics(
         .map(|i| flat(&per_view, i))
         .collect::<Result<Vec<_>, _>>()?;
     Ok(IntrinsicsFit {
-        fx: at(&k, 0, 0)?,
-        fy: at(&k, 1, 1)?,
-        u0: at(&k, 0, 2)?,
-        v0: at(&k, 1, 2)?,
-        width,
-        height,
+        camera: Intrinsics {
+            fx: at(&k, 0, 0)?,
+            fy: at(&k, 1, 1)?,
+            u0: at(&k, 0, 2)?,
+            v0: at(&k, 1, 2)?,
+            width,
+            height,
+        },
         distortion,
         rms_px: rms,
         per_view_rms_px,

@@ -31,7 +31,7 @@ pub mod write;
 pub use board::{BoardSpec, detect_corners};
 pub use intrinsics::{IntrinsicsFit, calibrate_intrinsics};
 pub use pose::{HandEyeFit, HandEyeMethod, PlaneFit, board_pose, hand_eye, table_plane};
-pub use undistort::{LensModel, UndistortingDetector};
+pub use undistort::{UndistortingDetector, lens_from_config};
 
 /// Why a calibration step failed.
 #[derive(Debug, thiserror::Error)]

@@ -23,6 +23,7 @@ pub fn sim_lens() -> CameraModel {
             p1: 0.0008,
             p2: -0.0005,
             k3: -0.004,
+            ..Distortion::default()
         },
     }
 }

@@ -4,89 +4,23 @@
 //! remap of every frame would cost milliseconds) are mapped to where an
 //! ideal pinhole camera with the same fx, fy, u0, v0 would see them.
 
+use ibvs_core::camera::CameraModel;
+
 use crate::camera::Frame;
 use crate::detect::{DetectError, Detection, KeypointDetector};
 
-/// Intrinsics at the calibration resolution plus OpenCV-order distortion
-/// (k1, k2, p1, p2[, k3[, k4, k5, k6]]).
-#[derive(Debug, Clone, PartialEq)]
-pub struct LensModel {
-    /// fx, fy, u0, v0 at `size`, px.
-    pub k: [f64; 4],
-    /// Calibration resolution.
-    pub size: [u32; 2],
-    /// Eight coefficients (missing ones zero).
-    pub d: [f64; 8],
-}
-
-impl LensModel {
-    /// From the config; `None` when no distortion is configured.
-    pub fn from_config(k: &crate::config::Intrinsics) -> Option<Self> {
-        let dist = k.distortion.as_ref()?;
-        let mut d = [0.0; 8];
-        for (o, v) in d.iter_mut().zip(dist) {
-            *o = *v;
-        }
-        Some(Self {
-            k: [k.fx, k.fy, k.u0, k.v0],
-            size: [k.width, k.height],
-            d,
-        })
-    }
-
-    /// Undistorted → distorted normalised coordinates (OpenCV's model).
-    pub fn distort(&self, x: f64, y: f64) -> (f64, f64) {
-        let [k1, k2, p1, p2, k3, k4, k5, k6] = self.d;
-        let r2 = x * x + y * y;
-        let radial =
-            (1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))) / (1.0 + r2 * (k4 + r2 * (k5 + r2 * k6)));
-        (
-            x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x),
-            y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y,
-        )
-    }
-
-    /// Distorted → undistorted normalised coordinates: fixed-point
-    /// iteration as OpenCV's undistortPoints does, to 1e-12.
-    pub fn undistort(&self, xd: f64, yd: f64) -> (f64, f64) {
-        let [k1, k2, p1, p2, k3, k4, k5, k6] = self.d;
-        let (mut x, mut y) = (xd, yd);
-        for _ in 0..100 {
-            let r2 = x * x + y * y;
-            let icdist =
-                (1.0 + r2 * (k4 + r2 * (k5 + r2 * k6))) / (1.0 + r2 * (k1 + r2 * (k2 + r2 * k3)));
-            let dx = 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x);
-            let dy = p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y;
-            let (nx, ny) = ((xd - dx) * icdist, (yd - dy) * icdist);
-            let done = (nx - x).abs() < 1e-12 && (ny - y).abs() < 1e-12;
-            (x, y) = (nx, ny);
-            if done {
-                break;
-            }
-        }
-        (x, y)
-    }
-
-    /// A distorted pixel of an image of `width × height` (a resize of the
-    /// calibration image) → the pinhole pixel, same resolution.
-    pub fn undistort_pixel(&self, u: f64, v: f64, width: u32, height: u32) -> [f64; 2] {
-        let sx = f64::from(width) / f64::from(self.size[0]);
-        let sy = f64::from(height) / f64::from(self.size[1]);
-        let [fx, fy, u0, v0] = [
-            self.k[0] * sx,
-            self.k[1] * sy,
-            self.k[2] * sx,
-            self.k[3] * sy,
-        ];
-        let (x, y) = self.undistort((u - u0) / fx, (v - v0) / fy);
-        [fx * x + u0, fy * y + v0]
-    }
+/// The configured lens as the one camera model (intrinsics at the
+/// calibration resolution, OpenCV-order distortion up to the rational
+/// model's eight coefficients); `None` when no distortion is configured.
+pub fn lens_from_config(k: &crate::config::Intrinsics) -> Option<CameraModel> {
+    k.distortion.as_ref().map(|_| k.camera_model())
 }
 
 /// A detector whose corners are undistorted (see the module docs).
 pub struct UndistortingDetector {
     inner: Box<dyn KeypointDetector>,
-    lens: LensModel,
+    /// The lens at its calibration resolution.
+    lens: CameraModel,
 }
 
 impl std::fmt::Debug for UndistortingDetector {
@@ -100,22 +34,28 @@ impl std::fmt::Debug for UndistortingDetector {
 
 impl UndistortingDetector {
     /// Wrap `inner`.
-    pub fn new(inner: Box<dyn KeypointDetector>, lens: LensModel) -> Self {
+    pub fn new(inner: Box<dyn KeypointDetector>, lens: CameraModel) -> Self {
         Self { inner, lens }
     }
 }
 
 impl KeypointDetector for UndistortingDetector {
     fn detect(&mut self, frame: &Frame) -> Result<Option<Detection>, DetectError> {
-        Ok(self.inner.detect(frame)?.map(|mut d| {
-            for c in &mut d.corners {
-                let [u, v] = self
-                    .lens
-                    .undistort_pixel(c[0], c[1], frame.width, frame.height);
-                *c = [u, v];
-            }
-            d
-        }))
+        let Some(mut d) = self.inner.detect(frame)? else {
+            return Ok(None);
+        };
+        // The frame is a resize of the calibration image.
+        let lens = self
+            .lens
+            .scaled_to(frame.width, frame.height)
+            .map_err(|e| DetectError::Input {
+                detector: self.inner.name().to_owned(),
+                reason: format!("{}x{} frame: {e}", frame.width, frame.height),
+            })?;
+        for c in &mut d.corners {
+            *c = lens.undistort_pixel(c[0], c[1]);
+        }
+        Ok(Some(d))
     }
 
     fn name(&self) -> &str {
@@ -125,6 +65,8 @@ impl KeypointDetector for UndistortingDetector {
 
 #[cfg(test)]
 mod tests {
+    use ibvs_core::camera::{Distortion, Intrinsics};
+
     use super::*;
 
     /// Reports fixed corners, as a detector on a distorted image would.
@@ -144,17 +86,16 @@ mod tests {
 
     #[test]
     fn wrapper_maps_distorted_detections_to_pinhole_pixels() {
-        let lens = LensModel {
-            k: [686.0, 682.0, 618.0, 366.0],
-            size: [1280, 720],
-            d: [-0.3, 0.08, 0.001, -0.0007, 0.0, 0.0, 0.0, 0.0],
+        let lens = CameraModel {
+            intrinsics: Intrinsics::new(686.0, 682.0, 618.0, 366.0, 1280, 720).unwrap(),
+            distortion: Distortion::from_opencv(&[-0.3, 0.08, 0.001, -0.0007]),
         };
         // Pinhole corners at the detector's 320×180, and where the lens
         // puts them.
         let (fx, fy, u0, v0) = (686.0 / 4.0, 682.0 / 4.0, 618.0 / 4.0, 366.0 / 4.0);
         let pinhole = [[40.0, 30.0], [280.0, 35.0], [275.0, 150.0], [45.0, 160.0]];
         let distorted = pinhole.map(|[u, v]| {
-            let (x, y) = lens.distort((u - u0) / fx, (v - v0) / fy);
+            let (x, y) = lens.distortion.distort((u - u0) / fx, (v - v0) / fy);
             [fx * x + u0, fy * y + v0]
         });
         assert!(
@@ -173,32 +114,18 @@ mod tests {
     }
 
     #[test]
-    fn undistort_inverts_distort_and_matches_the_renderer() {
-        let lens = LensModel {
-            k: [686.0, 682.0, 618.0, 366.0],
-            size: [1280, 720],
-            d: [-0.17, 0.03, 0.001, -0.0007, -0.002, 0.0, 0.0, 0.0],
+    fn undistorted_pixels_scale_with_the_frame() {
+        let lens = CameraModel {
+            intrinsics: Intrinsics::new(686.0, 682.0, 618.0, 366.0, 1280, 720).unwrap(),
+            distortion: Distortion::from_opencv(&[-0.17, 0.03, 0.001, -0.0007, -0.002]),
         };
-        let sim = ibvs_sim::render::Distortion {
-            k1: -0.17,
-            k2: 0.03,
-            p1: 0.001,
-            p2: -0.0007,
-            k3: -0.002,
-        };
-        for i in -8..=8 {
-            for j in -5..=5 {
-                let (x, y) = (f64::from(i) * 0.1, f64::from(j) * 0.1);
-                let (xd, yd) = lens.distort(x, y);
-                assert_eq!((xd, yd), sim.distort(x, y));
-                let (ux, uy) = lens.undistort(xd, yd);
-                assert!((ux - x).abs() < 1e-9 && (uy - y).abs() < 1e-9);
-            }
-        }
         // At a quarter of the resolution the same physical point maps to a
         // quarter of the pixel coordinates.
-        let full = lens.undistort_pixel(100.0, 80.0, 1280, 720);
-        let quarter = lens.undistort_pixel(25.0, 20.0, 320, 180);
+        let full = lens.undistort_pixel(100.0, 80.0);
+        let quarter = lens
+            .scaled_to(320, 180)
+            .unwrap()
+            .undistort_pixel(25.0, 20.0);
         assert!((full[0] / 4.0 - quarter[0]).abs() < 1e-9);
         assert!((full[1] / 4.0 - quarter[1]).abs() < 1e-9);
     }

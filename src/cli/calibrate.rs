@@ -232,10 +232,10 @@ impl IntrinsicsArgs {
             }
             println!(
                 "fx = {:.3}  fy = {:.3}  u0 = {:.3}  v0 = {:.3}  (±{:.2} {:.2} {:.2} {:.2} px)",
-                fit.fx,
-                fit.fy,
-                fit.u0,
-                fit.v0,
+                fit.camera.fx,
+                fit.camera.fy,
+                fit.camera.u0,
+                fit.camera.v0,
                 fit.std_dev_px[0],
                 fit.std_dev_px[1],
                 fit.std_dev_px[2],
@@ -262,10 +262,10 @@ impl IntrinsicsArgs {
             write::update_config_file(
                 path,
                 &[
-                    ("camera.intrinsics.fx", round(fit.fx, 4).into()),
-                    ("camera.intrinsics.fy", round(fit.fy, 4).into()),
-                    ("camera.intrinsics.u0", round(fit.u0, 4).into()),
-                    ("camera.intrinsics.v0", round(fit.v0, 4).into()),
+                    ("camera.intrinsics.fx", round(fit.camera.fx, 4).into()),
+                    ("camera.intrinsics.fy", round(fit.camera.fy, 4).into()),
+                    ("camera.intrinsics.u0", round(fit.camera.u0, 4).into()),
+                    ("camera.intrinsics.v0", round(fit.camera.v0, 4).into()),
                     ("camera.intrinsics.width", i64::from(w).into()),
                     ("camera.intrinsics.height", i64::from(h).into()),
                     ("camera.intrinsics.distortion", floats(&d)),

@@ -56,7 +56,7 @@ impl RenderArgs {
             .map_err(runtime)?
             .check(&q)
             .map_err(|e| Failure::Runtime(anyhow::anyhow!("--joints: {e}")))?;
-        let k = config.sim_intrinsics().map_err(runtime)?;
+        let k = config.detector_intrinsics().map_err(runtime)?;
         let pose = to_isometry(&arm.camera_pose(&q));
         let render_err = |e: ibvs_sim::render::RenderError| Failure::Runtime(e.into());
         let mut renderer = Renderer::new(k, Distortion::default()).map_err(render_err)?;

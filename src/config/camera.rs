@@ -155,6 +155,30 @@ impl Intrinsics {
             distortion: self.distortion.clone(),
         }
     }
+
+    /// The pinhole part as the one camera model's intrinsics.
+    pub fn pinhole(&self) -> ibvs_core::camera::Intrinsics {
+        ibvs_core::camera::Intrinsics {
+            fx: self.fx,
+            fy: self.fy,
+            u0: self.u0,
+            v0: self.v0,
+            width: self.width,
+            height: self.height,
+        }
+    }
+
+    /// Pinhole part and lens together (no distortion when none is given).
+    pub fn camera_model(&self) -> ibvs_core::camera::CameraModel {
+        ibvs_core::camera::CameraModel {
+            intrinsics: self.pinhole(),
+            distortion: self
+                .distortion
+                .as_deref()
+                .map(ibvs_core::camera::Distortion::from_opencv)
+                .unwrap_or_default(),
+        }
+    }
 }
 
 impl CameraConfig {

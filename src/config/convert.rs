@@ -68,7 +68,8 @@ impl Config {
     pub fn detector_intrinsics(&self) -> Result<ibvs::Intrinsics, ConvertError> {
         let [w, h] = self.camera.image_size();
         let k = self.camera.intrinsics.scaled_to(w, h);
-        Ok(ibvs::Intrinsics::new(k.fx, k.fy, k.u0, k.v0, w, h)?)
+        ibvs::Intrinsics::new(k.fx, k.fy, k.u0, k.v0, w, h)
+            .map_err(|e| ibvs::IbvsError::from(e).into())
     }
 
     /// Pixel scale from the intrinsics' resolution (where every pixel number
@@ -174,19 +175,6 @@ impl Config {
             SimTarget::Apriltags => scene.with_apriltags(self.sim.tag_spacing, self.sim.tag_size),
         }
     }
-
-    /// The renderer's intrinsics at the detector's resolution.
-    pub fn sim_intrinsics(&self) -> Result<ibvs_sim::render::Intrinsics, ConvertError> {
-        let k = self.detector_intrinsics()?;
-        Ok(ibvs_sim::render::Intrinsics {
-            fx: k.fx,
-            fy: k.fy,
-            u0: k.u0,
-            v0: k.v0,
-            width: k.width,
-            height: k.height,
-        })
-    }
 }
 
 /// A kinematics pose (rotation matrix form) as the renderer's isometry.
@@ -222,7 +210,7 @@ mod tests {
         let q = [0.0, 0.0, -0.4, 1.6];
         let pose = c.arm().unwrap().camera_pose(&q);
         let r = ibvs_sim::render::Renderer::new(
-            c.sim_intrinsics().unwrap(),
+            c.detector_intrinsics().unwrap(),
             ibvs_sim::render::Distortion::default(),
         )
         .unwrap();

@@ -86,8 +86,7 @@ pub fn sim_camera_on(
     arm: Arm<4>,
     clock: Arc<dyn Clock>,
 ) -> Result<SimCamera, CameraError> {
-    use ibvs_sim::render::Intrinsics as RenderK;
-    let k = cfg.detector_intrinsics().map_err(|e| CameraError::Open {
+    let intrinsics = cfg.detector_intrinsics().map_err(|e| CameraError::Open {
         source_name: "sim".into(),
         reason: e.to_string(),
     })?;
@@ -95,19 +94,12 @@ pub fn sim_camera_on(
     let mut scene = cfg.sim_scene(None);
     scene.seed = cfg.sim.seed;
     let config = SimCameraConfig {
-        intrinsics: RenderK {
-            fx: k.fx,
-            fy: k.fy,
-            u0: k.u0,
-            v0: k.v0,
-            width: k.width,
-            height: k.height,
-        },
+        intrinsics,
         fps: f64::from(cfg.camera.frame_rate.max(1)),
         scene,
         // The configured lens (k1, k2, p1, p2, k3; a rational model's k4–k6
         // are not rendered), so a distortion in the config is seen.
-        distortion: sim_distortion(cfg.camera.intrinsics.distortion.as_deref()),
+        distortion: cfg.camera.intrinsics.camera_model().distortion,
         ..SimCameraConfig::default()
     };
     let pose = Box::new(move || {
@@ -116,18 +108,6 @@ pub fn sim_camera_on(
         Some(crate::config::to_isometry(&arm.camera_pose(&q)))
     });
     SimCamera::new(config, pose, clock)
-}
-
-/// The renderer's distortion from the config's coefficients.
-fn sim_distortion(d: Option<&[f64]>) -> ibvs_sim::render::Distortion {
-    let c = |i: usize| d.and_then(|d| d.get(i)).copied().unwrap_or(0.0);
-    ibvs_sim::render::Distortion {
-        k1: c(0),
-        k2: c(1),
-        p1: c(2),
-        p2: c(3),
-        k3: c(4),
-    }
 }
 
 /// Build the vision side: detector and camera, undistortion, fault hooks,
@@ -239,7 +219,7 @@ fn truth_detector_and_camera(v: &VisionInputs<'_>) -> Result<DetectorAndCamera, 
 fn undistorting(cfg: &Config, detector: Box<dyn KeypointDetector>) -> Box<dyn KeypointDetector> {
     match (
         cfg.detector.kind,
-        crate::calib::LensModel::from_config(&cfg.camera.intrinsics),
+        crate::calib::lens_from_config(&cfg.camera.intrinsics),
     ) {
         (DetectorKind::Truth, _) | (_, None) => detector,
         (_, Some(lens)) => Box::new(crate::calib::UndistortingDetector::new(detector, lens)),

@@ -122,22 +122,9 @@ impl FramesTable {
 }
 
 /// Camera intrinsics the images were rendered (or recorded) with, at the
-/// images' resolution.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct MetaIntrinsics {
-    /// Focal length u (px).
-    pub fx: f64,
-    /// Focal length v (px).
-    pub fy: f64,
-    /// Principal point u (px, continuous convention).
-    pub u0: f64,
-    /// Principal point v (px).
-    pub v0: f64,
-    /// Width (px).
-    pub width: u32,
-    /// Height (px).
-    pub height: u32,
-}
+/// images' resolution: the one camera model's pinhole part (its field names
+/// are the meta.json keys).
+pub type MetaIntrinsics = ibvs_core::camera::Intrinsics;
 
 /// `meta.json`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

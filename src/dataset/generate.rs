@@ -42,9 +42,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
 use super::DatasetError;
-use super::format::{
-    self, FORMAT_VERSION, FrameRow, FramesTable, LabelRow, Meta, MetaIntrinsics, image_name,
-};
+use super::format::{self, FORMAT_VERSION, FrameRow, FramesTable, LabelRow, Meta, image_name};
 use crate::config::{Config, to_isometry};
 use crate::kinematics::{Arm, JointLimits, OMX_JOINTS};
 use ibvs_sim::render::{
@@ -217,13 +215,7 @@ pub struct Generator {
 fn distortion_of(config: &Config) -> Result<Distortion, DatasetError> {
     match config.camera.intrinsics.distortion.as_deref() {
         None => Ok(Distortion::default()),
-        Some(d) if d.len() == 4 || d.len() == 5 => Ok(Distortion {
-            k1: d[0],
-            k2: d[1],
-            p1: d[2],
-            p2: d[3],
-            k3: d.get(4).copied().unwrap_or(0.0),
-        }),
+        Some(d) if d.len() == 4 || d.len() == 5 => Ok(Distortion::from_opencv(d)),
         Some(d) => Err(DatasetError::Argument {
             arg: "--config",
             reason: format!(
@@ -277,15 +269,11 @@ impl Generator {
                 ),
             });
         }
-        let k = config.camera.intrinsics.scaled_to(opts.width, opts.height);
-        let intrinsics = Intrinsics {
-            fx: k.fx,
-            fy: k.fy,
-            u0: k.u0,
-            v0: k.v0,
-            width: k.width,
-            height: k.height,
-        };
+        let intrinsics = config
+            .camera
+            .intrinsics
+            .scaled_to(opts.width, opts.height)
+            .pinhole();
         let model = CameraModel {
             intrinsics,
             distortion: distortion_of(config)?,
@@ -715,15 +703,8 @@ pub fn generate(
         seed: opts.seed,
         count: labels.len(),
         size: [w, h],
-        intrinsics: MetaIntrinsics {
-            fx: k.fx,
-            fy: k.fy,
-            u0: k.u0,
-            v0: k.v0,
-            width: k.width,
-            height: k.height,
-        },
-        distortion: (!d.is_zero()).then_some([d.k1, d.k2, d.p1, d.p2, d.k3]),
+        intrinsics: k,
+        distortion: (!d.is_zero()).then_some(d.to_opencv()),
         generator: serde_json::json!({
             "tool": "ibvsd dataset generate",
             "ibvsd_version": env!("CARGO_PKG_VERSION"),

@@ -22,15 +22,11 @@
 //!
 //! Nodes are built with [`SignalHandlingMode::Disabled`]: the daemon and the
 //! monitor handle SIGINT/SIGTERM with `ctrlc`.
-
-use std::time::{Duration, Instant};
-
+use ibvs_core::ipc::{Ipc, retry_in_flux};
 use iceoryx2::port::publisher::Publisher as IoxPublisher;
 use iceoryx2::port::subscriber::Subscriber as IoxSubscriber;
 use iceoryx2::prelude::*;
-use iceoryx2::service::builder::publish_subscribe::{
-    PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError,
-};
+use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
 
 use super::State;
@@ -42,12 +38,6 @@ pub const DEFAULT_SERVICE: &str = "ibvsd/state";
 pub const DEFAULT_SUBSCRIBER_BUFFER: usize = 1000;
 /// Default number of subscribers the service admits.
 pub const DEFAULT_MAX_SUBSCRIBERS: usize = 16;
-
-/// How long opening retries while another process creates or removes the
-/// same service.
-const OPEN_RETRY: Duration = Duration::from_secs(2);
-
-type Ipc = ipc_threadsafe::Service;
 
 /// Errors of the telemetry ports. Each names the service and what failed.
 #[derive(Debug, thiserror::Error)]
@@ -79,22 +69,18 @@ pub enum TelemetryError {
     Receive { service: String, reason: String },
 }
 
+/// The node and service name of the shared set-up
+/// ([`ibvs_core::ipc::node`]), its errors as telemetry errors.
 fn node(service: &str, name: &str) -> Result<(ServiceName, Node<Ipc>), TelemetryError> {
-    let service_name = ServiceName::new(service).map_err(|e| TelemetryError::ServiceName {
-        service: service.into(),
-        reason: format!("{e:?}"),
-    })?;
-    let node_err = |reason: String| TelemetryError::Node {
-        service: service.into(),
-        reason,
-    };
-    let node_name = NodeName::new(name).map_err(|e| node_err(format!("{e:?}")))?;
-    let node = NodeBuilder::new()
-        .name(&node_name)
-        .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<Ipc>()
-        .map_err(|e| node_err(e.to_string()))?;
-    Ok((service_name, node))
+    use ibvs_core::ipc::NodeError;
+    ibvs_core::ipc::node(service, name).map_err(|e| match e {
+        NodeError::ServiceName { service, reason } => {
+            TelemetryError::ServiceName { service, reason }
+        }
+        NodeError::Node {
+            service, reason, ..
+        } => TelemetryError::Node { service, reason },
+    })
 }
 
 /// Publishes one [`State`] per control cycle. `Send`, so it can be created
@@ -148,10 +134,8 @@ impl Publisher {
             }
         }
         let (name, node) = node(service, "ibvsd")?;
-        let deadline = Instant::now() + OPEN_RETRY;
-        let factory = loop {
-            let r = node
-                .service_builder(&name)
+        let factory = retry_in_flux(|| {
+            node.service_builder(&name)
                 .publish_subscribe::<State>()
                 .enable_safe_overflow(true)
                 .subscriber_max_buffer_size(subscriber_buffer)
@@ -161,20 +145,12 @@ impl Publisher {
                 .max_publishers(1)
                 // Every subscriber is its own process, hence its own node.
                 .max_nodes(max_subscribers.saturating_add(2))
-                .open_or_create();
-            match r {
-                Ok(f) => break f,
-                Err(e) if transient(&e) && Instant::now() < deadline => {
-                    std::thread::sleep(Duration::from_millis(10));
-                }
-                Err(e) => {
-                    return Err(TelemetryError::Service {
-                        service: service.into(),
-                        reason: e.to_string(),
-                    });
-                }
-            }
-        };
+                .open_or_create()
+        })
+        .map_err(|e| TelemetryError::Service {
+            service: service.into(),
+            reason: e.to_string(),
+        })?;
         let publisher = factory
             .publisher_builder()
             .max_loaned_samples(1)
@@ -235,17 +211,6 @@ impl Publisher {
     }
 }
 
-fn transient(e: &PublishSubscribeOpenOrCreateError) -> bool {
-    use PublishSubscribeOpenError as O;
-    use PublishSubscribeOpenOrCreateError as E;
-    matches!(
-        e,
-        E::SystemInFlux
-            | E::PublishSubscribeOpenError(O::IsMarkedForDestruction)
-            | E::PublishSubscribeOpenError(O::HangsInCreation)
-    )
-}
-
 /// Receives [`State`]s from an existing telemetry service.
 ///
 /// Its buffer is the service's `subscriber_buffer`; if it reads too slowly
@@ -271,33 +236,20 @@ impl Subscriber {
     /// [`TelemetryError::NoService`] if no publisher has created it yet.
     pub fn open(service: &str) -> Result<Subscriber, TelemetryError> {
         let (name, node) = node(service, "ibvs-monitor")?;
-        let deadline = Instant::now() + OPEN_RETRY;
-        let factory = loop {
-            match node
-                .service_builder(&name)
+        let factory = retry_in_flux(|| {
+            node.service_builder(&name)
                 .publish_subscribe::<State>()
                 .open()
-            {
-                Ok(f) => break f,
-                Err(PublishSubscribeOpenError::DoesNotExist) => {
-                    return Err(TelemetryError::NoService {
-                        service: service.into(),
-                    });
-                }
-                Err(
-                    PublishSubscribeOpenError::IsMarkedForDestruction
-                    | PublishSubscribeOpenError::HangsInCreation,
-                ) if Instant::now() < deadline => {
-                    std::thread::sleep(Duration::from_millis(10));
-                }
-                Err(e) => {
-                    return Err(TelemetryError::Service {
-                        service: service.into(),
-                        reason: e.to_string(),
-                    });
-                }
-            }
-        };
+        })
+        .map_err(|e| match e {
+            PublishSubscribeOpenError::DoesNotExist => TelemetryError::NoService {
+                service: service.into(),
+            },
+            e => TelemetryError::Service {
+                service: service.into(),
+                reason: e.to_string(),
+            },
+        })?;
         let subscriber =
             factory
                 .subscriber_builder()

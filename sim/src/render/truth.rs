@@ -41,29 +41,7 @@ impl GroundTruth {
     }
 }
 
-/// Permutation putting four image points into the contract order: sort by
-/// angle about the centroid (increasing atan2(v, u) is clockwise with y
-/// down), then rotate so that the smallest u + v (ties: smaller v) comes
-/// first. The same rule as `ibvsd::keypoints::order_corners`.
-pub fn corner_order(p: &[[f64; 2]; 4]) -> [usize; 4] {
-    let cx = p.iter().map(|c| c[0]).sum::<f64>() / 4.0;
-    let cy = p.iter().map(|c| c[1]).sum::<f64>() / 4.0;
-    let mut idx = [0usize, 1, 2, 3];
-    idx.sort_by(|&a, &b| {
-        let ta = (p[a][1] - cy).atan2(p[a][0] - cx);
-        let tb = (p[b][1] - cy).atan2(p[b][0] - cx);
-        ta.total_cmp(&tb)
-    });
-    let mut first = 0;
-    for k in 1..4 {
-        let (a, b) = (p[idx[k]], p[idx[first]]);
-        let (sa, sb) = (a[0] + a[1], b[0] + b[1]);
-        if sa < sb || (sa == sb && a[1] < b[1]) {
-            first = k;
-        }
-    }
-    std::array::from_fn(|k| idx[(first + k) % 4])
-}
+pub use ibvs_core::corners::corner_order;
 
 /// Project four world points and order them. `occluded(i)` says whether
 /// point i (input order) is covered by something on top of it.
@@ -101,28 +79,5 @@ pub(crate) fn compute(
         in_image: order.map(|i| in_img(px[i])),
         visible: order.map(|i| in_img(px[i]) && !occluded(i)),
         tag_ids: ids.map(|ids| order.map(|i| ids[i])),
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn orders_like_the_contract() {
-        let tl = [10.0, 20.0];
-        let tr = [100.0, 22.0];
-        let br = [98.0, 80.0];
-        let bl = [12.0, 78.0];
-        let p = [br, tl, bl, tr];
-        let o = corner_order(&p);
-        assert_eq!(o.map(|i| p[i]), [tl, tr, br, bl]);
-        // Diamond: top and left tie on u + v; the smaller v wins.
-        let p = [[50.0, 100.0], [100.0, 50.0], [0.0, 50.0], [50.0, 0.0]];
-        let o = corner_order(&p);
-        assert_eq!(
-            o.map(|i| p[i]),
-            [[50.0, 0.0], [100.0, 50.0], [50.0, 100.0], [0.0, 50.0]]
-        );
     }
 }

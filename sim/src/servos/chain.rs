@@ -814,11 +814,11 @@ fn send(master: &mut TTYPort, replies: Vec<OutReply>, pacing: Option<u32>, realt
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::ManualTime;
+    use crate::StepClock;
     use crate::servos::protocol::{encode_instruction, parse_all};
 
-    fn shared() -> (Arc<ManualTime>, Shared) {
-        let t = Arc::new(ManualTime::new());
+    fn shared() -> (Arc<StepClock>, Shared) {
+        let t = Arc::new(StepClock::new());
         let s = Shared::new(&ChainConfig::default(), t.clone()).unwrap();
         (t, s)
     }
@@ -842,7 +842,7 @@ mod tests {
 
     #[test]
     fn goal_log_is_bounded() {
-        let t = Arc::new(ManualTime::new());
+        let t = Arc::new(StepClock::new());
         let cfg = ChainConfig {
             goal_log_capacity: 8,
             ..ChainConfig::default()

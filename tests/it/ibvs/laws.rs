@@ -216,7 +216,7 @@ fn adaptive_gain_follows_visp_formula() {
 
 #[test]
 fn plane_depths_equal_true_depths() {
-    let k = Intrinsics::zed_mini_1280x720();
+    let k = Intrinsics::zed_mini_720p();
     let cam = looking_down();
     let (s, z) = observe(&k, &cam);
     let plane = Plane::horizontal(0.0);

@@ -170,7 +170,7 @@ fn all_cases_reproduce_fk_jacobians_and_interaction_matrix() {
 #[test]
 fn scaled_intrinsics_match_the_file() {
     let data = load();
-    let full = Intrinsics::zed_mini_1280x720();
+    let full = Intrinsics::zed_mini_720p();
     let small = Intrinsics::zed_mini_320x180();
     for c in data["cases"].as_array().expect("cases") {
         let k = case(c).k;

@@ -263,7 +263,7 @@ fn distortion_moves_ground_truth_consistently() {
         k2: 0.02,
         p1: 0.001,
         p2: -0.001,
-        k3: 0.0,
+        ..Distortion::default()
     };
     let mut r = Renderer::new(k, d).unwrap();
     let p = plain_scene(0.3);

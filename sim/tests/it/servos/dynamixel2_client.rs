@@ -7,12 +7,12 @@ use std::time::Duration;
 
 use dynamixel2::instructions::SyncWriteData;
 use dynamixel2::{Bus, ReadError, TransferError};
-use ibvs_sim::ManualTime;
+use ibvs_sim::StepClock;
 use ibvs_sim::servos::{ChainConfig, MockChain, hw_error};
 
 #[test]
 fn dynamixel2_bus_against_the_mock() {
-    let t = Arc::new(ManualTime::new());
+    let t = Arc::new(StepClock::new());
     let chain = MockChain::spawn(ChainConfig::default(), t.clone()).unwrap();
     let mut bus = Bus::open(chain.tty_path(), 1_000_000).expect("open pty with dynamixel2");
 

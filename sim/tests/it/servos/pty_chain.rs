@@ -17,7 +17,7 @@ use ibvs_sim::servos::{
     ChainConfig, GoalItem, GoalSource, MockChain, TICKS_PER_RAD, VELOCITY_UNIT_RPM, hw_error,
     rad_to_ticks,
 };
-use ibvs_sim::{ManualTime, TimeSource};
+use ibvs_sim::{StepClock, TimeSource};
 use serialport::TTYPort;
 
 /// How long to wait for a reply that should come (generous: shared VM).
@@ -138,8 +138,8 @@ impl Client {
     }
 }
 
-fn stepped(cfg: ChainConfig) -> (Arc<ManualTime>, MockChain, Client) {
-    let t = Arc::new(ManualTime::new());
+fn stepped(cfg: ChainConfig) -> (Arc<StepClock>, MockChain, Client) {
+    let t = Arc::new(StepClock::new());
     let chain = MockChain::spawn(cfg, t.clone()).unwrap();
     let client = Client::open(&chain);
     (t, chain, client)
