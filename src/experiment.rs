@@ -120,6 +120,36 @@ impl Default for ExperimentConfig {
     }
 }
 
+/// What the controller sees at the start of the experiment: the goal
+/// (corners and depths at `q_star`) and the features at `q0`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StartView {
+    /// s* and Z* seen at `q_star`.
+    pub goal: Goal,
+    /// The start joints `q0`.
+    pub q: [f64; 4],
+    /// Corners seen at `q0`, px.
+    pub s: [f64; 8],
+    /// Their depths, m.
+    pub z: [f64; 4],
+}
+
+impl ExperimentConfig {
+    /// The first step's inputs (benchmarks and allocation tests time and
+    /// count exactly this step); `Err(corner)` when a corner is not in view.
+    pub fn start_view(&self) -> Result<StartView, usize> {
+        let see = |q: &[f64; 4]| observe(&self.intrinsics, &self.arm.camera_pose(q), &self.target);
+        let (s_star, z_star) = see(&self.q_star)?;
+        let (s, z) = see(&self.q0)?;
+        Ok(StartView {
+            goal: Goal { s_star, z_star },
+            q: self.q0,
+            s,
+            z,
+        })
+    }
+}
+
 /// What the run produced.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ExperimentResult {

@@ -8,20 +8,15 @@
 mod counting;
 
 use counting::allocations_here;
-use ibvsd::experiment::observe;
-use ibvsd::ibvs::{Controller, ControllerConfig, DepthPolicy, Goal, Intrinsics, Law, Plane};
-use ibvsd::kinematics::{Arm, JointLimits};
+use ibvsd::experiment::{ExperimentConfig, StartView};
+use ibvsd::ibvs::{Controller, ControllerConfig, DepthPolicy, Law, Plane};
+use ibvsd::kinematics::JointLimits;
 
 #[test]
 fn control_step_does_not_allocate() {
-    let arm = Arm::open_manipulator_x();
-    let k = Intrinsics::zed_mini_320x180();
-    let q_star = [0.0, 0.0, -0.4, 1.6];
-    let q = [0.1, 0.05, -0.45, 1.5];
-    let (s_star, z_star) =
-        observe(&k, &arm.camera_pose(&q_star), &Default::default()).expect("visible");
-    let (s, z) = observe(&k, &arm.camera_pose(&q), &Default::default()).expect("visible");
-    let goal = Goal { s_star, z_star };
+    let paper = ExperimentConfig::default();
+    let StartView { goal, q, s, z } = paper.start_view().expect("visible");
+    let (arm, k) = (paper.arm, paper.intrinsics);
     // Joint 1 sits just above its (tight) lower limit and the goal pulls it
     // down, so the hold/re-solve path runs too.
     let mut lower = *JointLimits::open_manipulator_x().lower();

@@ -57,7 +57,7 @@ impl BoardSpec {
 
     /// Number of inner corners.
     pub fn len(&self) -> usize {
-        (self.cols * self.rows) as usize
+        self.sim_board().len()
     }
 
     /// True for a board without corners (never, once parsed).
@@ -66,14 +66,10 @@ impl BoardSpec {
     }
 
     /// Object points in the board frame (z = 0, x along a row), row-major:
-    /// the order [`detect_corners`] returns.
+    /// the order [`detect_corners`] returns. The simulator's board defines
+    /// them, so the renderer and the calibration agree by construction.
     pub fn object_points(&self) -> Vec<[f64; 3]> {
-        (0..self.rows)
-            .flat_map(|r| {
-                (0..self.cols)
-                    .map(move |c| [f64::from(c) * self.square, f64::from(r) * self.square, 0.0])
-            })
-            .collect()
+        self.sim_board().object_points()
     }
 
     /// The simulator's board with the same pattern (white margin of one

@@ -11,6 +11,7 @@ pub mod servo;
 pub mod users;
 
 use std::path::PathBuf;
+use std::process::{Command, Output};
 
 /// A fresh, empty scratch folder for this process: `name` must be unique
 /// among the tests of a crate (tests of every area share the process).
@@ -19,4 +20,20 @@ pub fn scratch_dir(name: &str) -> PathBuf {
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
     d
+}
+
+/// Run the real `ibvsd` binary with `args` and insist that it succeeds
+/// (the failure message carries both of its streams).
+pub fn ibvsd_ok(args: &[&str]) -> Output {
+    let out = Command::new(env!("CARGO_BIN_EXE_ibvsd"))
+        .args(args)
+        .output()
+        .expect("run ibvsd");
+    assert!(
+        out.status.success(),
+        "ibvsd {args:?}: {}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
 }

@@ -12,6 +12,8 @@ use ibvsd::bringup::motion::{self, MoveSettings};
 use ibvsd::clock::MonotonicClock;
 use ibvsd::config::Config;
 
+use crate::common::ibvsd_ok;
+
 const IDS: [u8; 4] = [11, 12, 13, 14];
 
 fn chain(q0: [f64; 4]) -> MockChain {
@@ -88,22 +90,9 @@ fn home_then_park_end_within_0_01_rad_of_the_targets() {
         "[robot]\nhoming_speed = 1.5\nhoming_acceleration = 4.0\n[servo]\nbackend = \"serial\"\n",
     )
     .unwrap();
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_ibvsd"))
-        .args([
-            "park",
-            "--config",
-            file.to_str().unwrap(),
-            "--port",
-            chain.tty_path().to_str().unwrap(),
-        ])
-        .output()
-        .unwrap();
+    let (config, port) = (file.to_str().unwrap(), chain.tty_path().to_str().unwrap());
+    let out = ibvsd_ok(&["park", "--config", config, "--port", port]);
     let text = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{text}\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
     assert!(text.contains("arrived"), "{text}");
     let q = true_angles(&chain);
     let err: Vec<f64> = (0..4).map(|i| (q[i] - cfg.robot.park[i]).abs()).collect();
@@ -112,22 +101,7 @@ fn home_then_park_end_within_0_01_rad_of_the_targets() {
     assert_velocity_mode(&chain);
 
     // The gripper opens in current-based position mode.
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_ibvsd"))
-        .args([
-            "gripper",
-            "open",
-            "--config",
-            file.to_str().unwrap(),
-            "--port",
-            chain.tty_path().to_str().unwrap(),
-        ])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    ibvsd_ok(&["gripper", "open", "--config", config, "--port", port]);
     let g = chain.servo_snapshot(15).unwrap();
     assert_eq!(
         (g.operating_mode, g.goal_position),

@@ -7,22 +7,27 @@
 
 use std::process::Command;
 
-use crate::common::scratch_dir;
+use crate::common::{ibvsd_ok, scratch_dir};
 
 use nalgebra::{Matrix3, Rotation3, Vector3};
 
+/// `ibvsd ARGS`, which must succeed; its stdout.
 fn ibvsd(args: &[&str]) -> String {
-    let out = Command::new(env!("CARGO_BIN_EXE_ibvsd"))
-        .args(args)
-        .output()
-        .expect("run ibvsd");
-    assert!(
-        out.status.success(),
-        "ibvsd {args:?}: {}\n{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8_lossy(&out.stdout).into_owned()
+    String::from_utf8_lossy(&ibvsd_ok(args).stdout).into_owned()
+}
+
+/// `ibvsd calibrate simulate-hand-eye` into `dir`.
+fn simulate_hand_eye(dir: &str, count: &str, seed: &str) {
+    ibvsd(&[
+        "calibrate",
+        "simulate-hand-eye",
+        "--out",
+        dir,
+        "--count",
+        count,
+        "--seed",
+        seed,
+    ]);
 }
 
 fn matrix(v: &serde_json::Value) -> Matrix3<f64> {
@@ -33,16 +38,7 @@ fn matrix(v: &serde_json::Value) -> Matrix3<f64> {
 fn mount_and_table_plane_recovered_from_15_simulated_poses() {
     let dir = scratch_dir("calib-hand-eye");
     let d = dir.to_str().unwrap();
-    ibvsd(&[
-        "calibrate",
-        "simulate-hand-eye",
-        "--out",
-        d,
-        "--count",
-        "15",
-        "--seed",
-        "7",
-    ]);
+    simulate_hand_eye(d, "15", "7");
     let truth: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("truth.json")).unwrap()).unwrap();
     // The intrinsics as an earlier `calibrate intrinsics` would have
@@ -143,16 +139,7 @@ fn mount_and_table_plane_recovered_from_15_simulated_poses() {
 fn a_recording_with_too_few_poses_is_refused() {
     let dir = scratch_dir("calib-hand-eye-few");
     let d = dir.to_str().unwrap();
-    ibvsd(&[
-        "calibrate",
-        "simulate-hand-eye",
-        "--out",
-        d,
-        "--count",
-        "2",
-        "--seed",
-        "1",
-    ]);
+    simulate_hand_eye(d, "2", "1");
     let out = Command::new(env!("CARGO_BIN_EXE_ibvsd"))
         .args([
             "calibrate",

@@ -5,21 +5,7 @@
 
 use std::process::Command;
 
-use crate::common::scratch_dir;
-
-fn ibvsd(args: &[&str]) -> std::process::Output {
-    let out = Command::new(env!("CARGO_BIN_EXE_ibvsd"))
-        .args(args)
-        .output()
-        .expect("run ibvsd");
-    assert!(
-        out.status.success(),
-        "ibvsd {args:?}: {}\n{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    out
-}
+use crate::common::{ibvsd_ok as ibvsd, scratch_dir};
 
 #[test]
 fn intrinsics_recovered_from_simulated_views_and_written_to_the_config() {

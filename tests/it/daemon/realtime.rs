@@ -14,6 +14,8 @@ use ibvsd::control::sink::SharedVecSink;
 use ibvsd::daemon::{Daemon, RunOptions};
 use ibvsd::telemetry::Mode;
 
+use crate::common::ibvsd_ok;
+
 /// The embedded config with a 1 s bus watchdog and a larger bus-failure
 /// budget: on a 2-core VM shared with compilers a thread can stall past the
 /// real 100 ms (or miss five 20 ms reply deadlines in a row), which
@@ -156,25 +158,18 @@ fn lockstep_run_through_the_binary_records_the_papers_experiment() {
     cfg.ibvs.convergence_px = 0.2;
     cfg.ctl.enabled = false;
     std::fs::write(&cfg_path, cfg.to_toml_string().unwrap()).unwrap();
-    let out = Command::new(env!("CARGO_BIN_EXE_ibvsd"))
-        .args([
-            "run",
-            "--sim",
-            "--lockstep",
-            "--iterations",
-            "1500",
-            "--config",
-        ])
-        .arg(&cfg_path)
-        .arg("--record")
-        .arg(&csv)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let (cfg_path, csv_path) = (cfg_path.to_str().unwrap(), csv.to_str().unwrap());
+    let out = ibvsd_ok(&[
+        "run",
+        "--sim",
+        "--lockstep",
+        "--iterations",
+        "1500",
+        "--config",
+        cfg_path,
+        "--record",
+        csv_path,
+    ]);
     let states = ibvsd::telemetry::csv::read_file(&csv).unwrap();
     assert_eq!(states.len(), 1500);
     let e = states.last().unwrap().error_norm;

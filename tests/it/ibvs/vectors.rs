@@ -9,7 +9,7 @@ use ibvsd::ibvs::interaction::interaction_px4;
 use ibvsd::ibvs::law::{paper_law, task_law};
 use ibvsd::ibvs::{
     Controller, ControllerConfig, Damping, DepthPolicy, FeatureSpace, Gain, Goal,
-    InteractionVariant, Intrinsics, Law,
+    InteractionVariant, Intrinsics, Law, StepOutput,
 };
 use ibvsd::kinematics::{Arm, CameraMount, Chain, JointLimits};
 use nalgebra::{SMatrix, SVector};
@@ -194,6 +194,23 @@ fn variant_of(name: &str) -> InteractionVariant {
     }
 }
 
+/// One step of a controller made with `config` on case `cs`, with the
+/// case's measured depths and gain.
+fn controller_step(cs: &Case, limits: JointLimits<4>, config: ControllerConfig) -> StepOutput {
+    let config = ControllerConfig {
+        depth: DepthPolicy::Measured,
+        gain: Gain::Constant(cs.lambda),
+        ..config
+    };
+    let mut ctl = Controller::new(cs.arm, cs.k, limits, config).expect("controller");
+    let goal = Goal {
+        s_star: cs.s_star,
+        z_star: cs.z_star,
+    };
+    ctl.step(&cs.q, &cs.s, &goal, Some(&cs.z), 0.005)
+        .expect("step")
+}
+
 fn law_of(name: &str) -> Law {
     match name {
         "task" => Law::Task,
@@ -244,26 +261,15 @@ fn all_cases_reproduce_both_laws_for_all_variants() {
             );
 
             // The same through the controller entry point.
-            let mut ctl = Controller::new(
-                cs.arm,
-                cs.k,
+            let out = controller_step(
+                &cs,
                 free,
                 ControllerConfig {
                     law: law_of(law),
                     variant: variant_of(var),
-                    depth: DepthPolicy::Measured,
-                    gain: Gain::Constant(cs.lambda),
                     ..ControllerConfig::default()
                 },
-            )
-            .expect("controller");
-            let goal = Goal {
-                s_star: cs.s_star,
-                z_star: cs.z_star,
-            };
-            let out = ctl
-                .step(&cs.q, &cs.s, &goal, Some(&cs.z), 0.005)
-                .expect("step");
+            );
             close(
                 &format!("{key} step qdot"),
                 n,
@@ -279,27 +285,16 @@ fn all_cases_reproduce_both_laws_for_all_variants() {
         {
             for (key, want) in visp {
                 let (_, var) = key.split_once('/').expect("law/variant");
-                let mut ctl = Controller::new(
-                    cs.arm,
-                    cs.k,
+                let out = controller_step(
+                    &cs,
                     free,
                     ControllerConfig {
                         law: Law::Task,
                         variant: variant_of(var),
                         features: FeatureSpace::Normalized,
-                        depth: DepthPolicy::Measured,
-                        gain: Gain::Constant(cs.lambda),
                         ..ControllerConfig::default()
                     },
-                )
-                .expect("controller");
-                let goal = Goal {
-                    s_star: cs.s_star,
-                    z_star: cs.z_star,
-                };
-                let out = ctl
-                    .step(&cs.q, &cs.s, &goal, Some(&cs.z), 0.005)
-                    .expect("step");
+                );
                 close(&format!("visp {key}"), n, &out.qdot, &vecf(want));
                 checked += 1;
             }
