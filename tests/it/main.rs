@@ -19,6 +19,7 @@ mod bringup;
 mod calib;
 mod camera;
 mod cli;
+mod conformance;
 mod ctl;
 mod daemon;
 mod dataset;
