@@ -21,5 +21,6 @@ pub mod ibvs;
 pub mod keypoints;
 pub mod kinematics;
 pub mod mailbox;
+pub mod parallel;
 pub mod servo;
 pub mod telemetry;
