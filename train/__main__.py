@@ -8,7 +8,7 @@ import sys
 
 
 def add_fit_args(p, arch_required=True):
-    p.add_argument("--arch", choices=["vgg19-avg", "vgg19-max", "rt"], required=arch_required)
+    p.add_argument("--arch", choices=["vgg19-avg", "vgg19-max", "rt", "efflite0", "efflite1", "efflite2"], required=arch_required)
     p.add_argument("--data", required=True, help="dataset directory (ibvsd dataset generate format)")
     p.add_argument("--list", help="file list (e.g. splits/train.txt, relative to --data)")
     p.add_argument("--epochs", type=int)
@@ -16,7 +16,9 @@ def add_fit_args(p, arch_required=True):
     p.add_argument("--batch", type=int)
     p.add_argument("--lr", type=float)
     p.add_argument("--lr-schedule", dest="lr_schedule", choices=["decay", "constant", "cosine"])
-    p.add_argument("--width", type=int, help="rt: base channel width (default 24)")
+    p.add_argument("--width", type=int, help="rt: base channel width (default 24); efflite*: head width (default 32)")
+    p.add_argument("--pretrained", choices=["imagenet", "none"], default="imagenet", help="efflite*: start the backbone from its ImageNet weights (default) or from scratch")
+    p.add_argument("--resume", action="store_true", help="go on from RUN/last.pt (weights, optimiser, step); use a --steps budget")
     p.add_argument("--weights", help="vgg19-*: local ImageNet VGG-19 state dict (torchvision key names)")
     p.add_argument("--init", help="rt: start from this checkpoint (.pt) or exported model (.onnx, e.g. models/keypoints-rt.onnx)")
     p.add_argument("--no-aug", action="store_true", help="rt: no photometric augmentation, no flips")

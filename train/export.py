@@ -57,7 +57,7 @@ def export(
         ckpt = os.path.join(ckpt, "best.pt")
     arch, model, ck = fit.load_model(ckpt)
     scale, mean, std = models.PREPROCESS[arch]
-    if arch == "rt":
+    if arch in models.KEYPOINT_ARCHS:
         model = models.RTExport(model).eval()
         if tta == "flip4":
             model = models.FlipEnsemble(model).eval()
@@ -83,7 +83,8 @@ def export(
         "train.arch": arch,
         "train.input_size": f"{H}x{W}",
     }
-    if arch == "rt":
+    if arch in models.KEYPOINT_ARCHS:
+        meta["train.width"] = str(ck["cfg"].get("width", 24))
         meta["train.tta"] = tta
         meta["train.refine"] = refine
     del m.metadata_props[:]

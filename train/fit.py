@@ -57,6 +57,9 @@ class LR:
 def default_cfg(arch: str) -> dict:
     if arch == "rt":
         return dict(epochs=30, batch=32, lr=2e-3, lr_schedule="cosine", val_frac=0.1, width=24, heat_weight=1e-3, aug=1.0, flips=True)
+    if arch in models.KEYPOINT_ARCHS:
+        # A pretrained backbone takes a smaller step than a net from scratch.
+        return dict(epochs=30, batch=16, lr=1e-3, lr_schedule="cosine", val_frac=0.1, width=32, heat_weight=1e-3, aug=1.0, flips=True)
     return dict(epochs=300, batch=16, lr=1e-5, lr_schedule="decay", val_frac=0.1)
 
 
@@ -195,8 +198,8 @@ def heat_target_loss(heat: torch.Tensor, y: torch.Tensor, sigma_cells: float = 1
     return -(t * logp).sum(-1).mean()
 
 
-def predict_rt(net, imgs: np.ndarray, idx=None, batch=64) -> np.ndarray:
-    scale, mean, std = models.PREPROCESS["rt"]
+def predict_rt(net, imgs: np.ndarray, idx=None, batch=64, arch: str = "rt") -> np.ndarray:
+    scale, mean, std = models.PREPROCESS[arch]
     idx = np.arange(len(imgs)) if idx is None else idx
     net.eval()
     out = []
@@ -215,28 +218,10 @@ def fit_rt(args, cfg, ds: data.Dataset, out: str, imgs: np.ndarray | None = None
         imgs = data.images(ds, log=log)
     if train_idx is None:
         train_idx, val_idx = split_val(len(ds), cfg["val_frac"], args.seed)
-    net = models.RTNet(cfg["width"]).to(memory_format=torch.channels_last)
-    bn_folded = False
-    if args.init and args.init.endswith(".onnx"):
-        # Fine-tune an exported model: its BatchNorms are folded into the
-        # convolutions, so they stay frozen (see train/onnx_weights.py).
-        from . import onnx_weights
-
-        src = onnx_weights.rt_from_onnx(args.init)
-        if src.stem[0].out_channels != cfg["width"]:
-            raise SystemExit(f"{args.init}: width {src.stem[0].out_channels}, but --width is {cfg['width']}")
-        net.load_state_dict(src.state_dict())
-        bn_folded = True
-        cfg["bn_folded"] = True
-        log(f"initialised from {args.init} (folded BatchNorms frozen)")
-    elif args.init:
-        ck = torch.load(args.init, map_location="cpu", weights_only=False)
-        net.load_state_dict(ck["model"])
-        bn_folded = bool(ck.get("cfg", {}).get("bn_folded"))
-        if bn_folded:
-            cfg["bn_folded"] = True
-        log(f"initialised from {args.init}")
-    scale, mean, std = models.PREPROCESS["rt"]
+    arch = args.arch
+    net, bn_folded = init_keypoint_net(args, cfg)
+    net = net.to(memory_format=torch.channels_last)
+    scale, mean, std = models.PREPROCESS[arch]
     opt = torch.optim.AdamW(net.parameters(), lr=cfg["lr"], weight_decay=1e-4)
     spe = math.ceil(len(train_idx) / cfg["batch"])
     total = cfg.get("steps") or cfg["epochs"] * spe
@@ -245,9 +230,12 @@ def fit_rt(args, cfg, ds: data.Dataset, out: str, imgs: np.ndarray | None = None
     deadline = time.time() + 60 * args.max_minutes if args.max_minutes else None
     curves, step, epoch = [], 0, 0
     best = float("inf")
+    if getattr(args, "resume", False):
+        step, epoch, curves, best = resume(out, net, opt, rng)
     t0 = time.time()
+    step0 = step
     stop = False
-    log(f"rt: {models.count_params(net)} params, {len(train_idx)} train / {len(val_idx)} val images, {total} steps")
+    log(f"{arch}: {models.count_params(net)} params, {len(train_idx)} train / {len(val_idx)} val images, {total} steps")
     while step < total and not stop:
         epoch += 1
         net.train()
@@ -289,27 +277,97 @@ def fit_rt(args, cfg, ds: data.Dataset, out: str, imgs: np.ndarray | None = None
             tn += len(ix)
             step += 1
             if step % 50 == 0:
-                log(f"epoch {epoch} step {step}/{total} train L1 {tl / tn:.5f} lr {lr_now:.2e} ({(time.time() - t0) / step:.2f} s/step)")
+                log(f"epoch {epoch} step {step}/{total} train L1 {tl / tn:.5f} lr {lr_now:.2e} ({(time.time() - t0) / (step - step0):.2f} s/step)")
             if args.checkpoint_steps and step % args.checkpoint_steps == 0:
-                save_ckpt(os.path.join(out, "last.pt"), "rt", cfg, net, extra={"step": step, "epoch": epoch})
-        pv = predict_rt(net, imgs, val_idx)
+                save_last(out, arch, cfg, net, opt, rng, step, epoch, curves, best)
+        pv = predict_rt(net, imgs, val_idx, arch=arch)
         vs = metrics.summary(pv, ds.labels[val_idx]) if len(val_idx) else None
         vl = float(np.abs(pv - ds.labels[val_idx]).mean()) if len(val_idx) else float("nan")
         curves.append([epoch, step, tl / max(tn, 1), vl, sched(step)])
         write_curves(out, curves)
-        save_ckpt(os.path.join(out, "last.pt"), "rt", cfg, net, extra={"step": step, "epoch": epoch})
-        if vs:
-            log(f"epoch {epoch} val {metrics.format_summary(vs)}")
         if not (vl >= best):  # also true for NaN-free first epoch
             best = vl
-            save_ckpt(os.path.join(out, "best.pt"), "rt", cfg, net, extra={"step": step, "epoch": epoch, "val": vs})
+            save_ckpt(os.path.join(out, "best.pt"), arch, cfg, net, extra={"step": step, "epoch": epoch, "val": vs})
+        save_last(out, arch, cfg, net, opt, rng, step, epoch, curves, best)
+        if vs:
+            log(f"epoch {epoch} val {metrics.format_summary(vs)}")
     ck = torch.load(os.path.join(out, "best.pt"), map_location="cpu", weights_only=False)
     net.load_state_dict(ck["model"])
-    pv = predict_rt(net, imgs, val_idx)
+    pv = predict_rt(net, imgs, val_idx, arch=arch)
     val = metrics.summary(pv, ds.labels[val_idx]) if len(val_idx) else None
-    res = finish(out, "rt", curves, val)
+    res = finish(out, arch, curves, val)
     res["train_seconds"] = time.time() - t0
     return res
+
+
+def init_keypoint_net(args, cfg) -> tuple[torch.nn.Module, bool]:
+    """The network `fit` starts from, and whether its BatchNorms are folded
+    (then frozen): an exported ONNX (`--init FILE.onnx`), a checkpoint
+    (`--init FILE.pt`), or a fresh net; a fresh EfficientNet-Lite gets its
+    ImageNet backbone unless `--pretrained none`."""
+    arch = args.arch
+    net = models.build(arch, cfg["width"])
+    if args.init and args.init.endswith(".onnx"):
+        # Fine-tune an exported model: its BatchNorms are folded into the
+        # convolutions, so they stay frozen (see train/onnx_weights.py).
+        from . import onnx_weights
+
+        src, src_arch, width = onnx_weights.kp_from_onnx(args.init)
+        if src_arch != arch or width != cfg["width"]:
+            raise SystemExit(f"{args.init}: {src_arch} of width {width}, but --arch {arch} --width {cfg['width']} was asked for")
+        net.load_state_dict(src.state_dict())
+        cfg["bn_folded"] = True
+        log(f"initialised from {args.init} (folded BatchNorms frozen)")
+        return net, True
+    if args.init:
+        ck = torch.load(args.init, map_location="cpu", weights_only=False)
+        net.load_state_dict(ck["model"])
+        bn_folded = bool(ck.get("cfg", {}).get("bn_folded"))
+        if bn_folded:
+            cfg["bn_folded"] = True
+        log(f"initialised from {args.init}")
+        return net, bn_folded
+    if arch.startswith("efflite") and getattr(args, "pretrained", "imagenet") == "imagenet":
+        from . import efflite
+
+        n = efflite.load_imagenet(net)
+        cfg["pretrained"] = "imagenet"
+        log(f"{arch}: {n} ImageNet backbone tensors loaded")
+    return net, False
+
+
+def save_last(out, arch, cfg, net, opt, rng, step, epoch, curves, best):
+    """`last.pt` with everything `--resume` needs to go on where this left
+    off: weights, optimiser state, the shuffling RNG, step, epoch, curves."""
+    save_ckpt(
+        os.path.join(out, "last.pt"),
+        arch,
+        cfg,
+        net,
+        extra={"step": step, "epoch": epoch, "opt": opt.state_dict(), "rng": rng.bit_generator.state, "curves": curves, "best": best},
+    )
+
+
+def resume(out, net, opt, rng) -> tuple[int, int, list, float]:
+    """Load `out/last.pt` (written by `save_last`) into `net`, `opt` and
+    `rng`; returns (step, epoch, curves, best validation loss). An epoch
+    cut short goes on as a new epoch (a fresh shuffle) from the saved step.
+    Resume a run with a step budget (`--steps`): a `--max-minutes` schedule
+    restarts its clock."""
+    path = os.path.join(out, "last.pt")
+    if not os.path.exists(path):
+        raise SystemExit(f"--resume: {path} does not exist (run fit without --resume first)")
+    ck = torch.load(path, map_location="cpu", weights_only=False)
+    net.load_state_dict(ck["model"])
+    if "opt" in ck:
+        opt.load_state_dict(ck["opt"])
+    if "rng" in ck:
+        rng.bit_generator.state = ck["rng"]
+    curves = ck.get("curves", [])
+    epoch = curves[-1][0] if curves else 0
+    step = int(ck.get("step", 0))
+    log(f"resumed from {path} at step {step} (after epoch {epoch})")
+    return step, epoch, curves, ck.get("best", float("inf"))
 
 
 # ----------------------------------------------------------------------------
@@ -325,7 +383,7 @@ def save_ckpt(path, arch, cfg, model, extra=None):
 def load_model(path: str):
     ck = torch.load(path, map_location="cpu", weights_only=False)
     arch = ck["arch"]
-    m = models.RTNet(ck["cfg"]["width"]) if arch == "rt" else models.VGGRegressor("avg" if arch.endswith("avg") else "max")
+    m = models.build(arch, ck["cfg"].get("width", 24))
     m.load_state_dict(ck["model"])
     m.eval()
     return arch, m, ck
@@ -370,6 +428,6 @@ def run_fit(args) -> dict:
         ds = data.Dataset(ds.root, ds.files[: args.limit], ds.labels[: args.limit])
     with open(os.path.join(args.out, "config.json"), "w") as f:
         json.dump({"arch": args.arch, "data": os.path.abspath(args.data), "list": args.list, "n": len(ds), "seed": args.seed, "weights": args.weights, **cfg}, f, indent=2)
-    if args.arch == "rt":
+    if args.arch in models.KEYPOINT_ARCHS:
         return fit_rt(args, cfg, ds, args.out)
     return fit_vgg(args, cfg, ds, args.out)

@@ -21,7 +21,13 @@ PREPROCESS = {
     "vgg19-avg": (1.0 / 255.0, IMAGENET_MEAN, IMAGENET_STD),
     "vgg19-max": (1.0 / 255.0, IMAGENET_MEAN, IMAGENET_STD),
     "rt": (1.0 / 255.0, (0.5, 0.5, 0.5), (0.25, 0.25, 0.25)),
+    # EfficientNet-Lite's ImageNet preprocessing: (p - 127) / 128.
+    **{v: (1.0 / 255.0, (127.0 / 255.0,) * 3, (128.0 / 255.0,) * 3) for v in ("efflite0", "efflite1", "efflite2")},
 }
+
+# Heatmap keypoint nets: trained end to end by `fit_rt`, exported with the
+# flip ensemble and the line refinement, fine-tunable from their ONNX file.
+KEYPOINT_ARCHS = ("rt", "efflite0", "efflite1", "efflite2")
 
 # torchvision's VGG-19 "E" configuration: channel counts, "M" = pooling.
 VGG19_CFG = [64, 64, "M", 128, 128, "M", 256, 256, 256, 256, "M", 512, 512, 512, 512, "M", 512, 512, 512, 512, "M"]
@@ -409,11 +415,17 @@ class Refined(nn.Module):
 
 
 def build(arch: str, width: int = 24) -> nn.Module:
+    """The network of `arch`; `width` is RTNet's base width or the
+    EfficientNet-Lite head's width."""
     if arch == "rt":
         return RTNet(width)
+    if arch.startswith("efflite"):
+        from .efflite import EffLiteKP
+
+        return EffLiteKP(arch, width)
     if arch in ("vgg19-avg", "vgg19-max"):
         return VGGRegressor("avg" if arch.endswith("avg") else "max")
-    raise ValueError(f"unknown arch {arch!r} (vgg19-avg, vgg19-max, rt)")
+    raise ValueError(f"unknown arch {arch!r} (vgg19-avg, vgg19-max, {', '.join(KEYPOINT_ARCHS)})")
 
 
 def count_params(m: nn.Module) -> int:

@@ -1,4 +1,5 @@
-"""Recover a trainable RTNet from an exported `rt` ONNX model.
+"""Recover a trainable keypoint net (RTNet, EfficientNet-Lite) from its
+exported ONNX model.
 
 Why: the shipped model is the ONNX file; its PyTorch checkpoint is a build
 output that is not committed. To fine-tune the shipped model (more steps,
@@ -24,7 +25,7 @@ from torch import nn
 from . import models
 
 
-def _conv_order(net: models.RTNet) -> list[tuple[nn.Conv2d, nn.BatchNorm2d | None]]:
+def _conv_order(net: nn.Module) -> list[tuple[nn.Conv2d, nn.BatchNorm2d | None]]:
     """Conv2d modules in forward order, each with the BatchNorm that follows
     it (None for the biased 1x1 laterals and the head's last conv)."""
     bn_after: dict[int, nn.BatchNorm2d] = {}
@@ -50,22 +51,50 @@ def rt_from_onnx(path: str) -> models.RTNet:
     """The RTNet whose (eval-mode) output equals the ONNX model's corners.
     Raises ValueError naming the file when the graph is not an `rt` export
     of a known width."""
+    net, arch, _ = kp_from_onnx(path)
+    if arch != "rt":
+        raise ValueError(f"{path}: not an rt model (train.arch = {arch!r})")
+    return net
+
+
+def kp_from_onnx(path: str) -> tuple[nn.Module, str, int]:
+    """The keypoint net (any of `models.KEYPOINT_ARCHS`) whose eval-mode
+    output equals the ONNX model's, with its arch and width. The width is
+    the `train.width` metadata, or (rt exports before it) the stem's
+    channels. Raises ValueError naming the file when the graph is not a
+    keypoint export this code can rebuild."""
     import onnx
     from onnx import numpy_helper
 
     m = onnx.load(path)
     meta = {p.key: p.value for p in m.metadata_props}
-    if meta.get("train.arch") != "rt":
-        raise ValueError(f"{path}: not an rt model (train.arch = {meta.get('train.arch')!r})")
+    arch = meta.get("train.arch")
+    if arch not in models.KEYPOINT_ARCHS:
+        raise ValueError(f"{path}: not a keypoint model (train.arch = {arch!r}; known: {', '.join(models.KEYPOINT_ARCHS)})")
     inits = {t.name: numpy_helper.to_array(t) for t in m.graph.initializer}
     convs = [n for n in m.graph.node if n.op_type == "Conv"]
     if not convs or convs[0].input[1] not in inits:
         raise ValueError(f"{path}: no convolution weights found")
-    width = int(inits[convs[0].input[1]].shape[0])
-    net = models.RTNet(width)
+    if "train.width" in meta:
+        try:
+            width = int(meta["train.width"])
+        except ValueError:
+            raise ValueError(f"{path}: train.width = {meta['train.width']!r} is not an integer") from None
+    elif arch == "rt":
+        width = int(inits[convs[0].input[1]].shape[0])
+    else:
+        raise ValueError(f"{path}: {arch} export without train.width metadata")
+    net = models.build(arch, width)
+    _copy_convs(path, net, convs, inits)
+    return net.eval(), arch, width
+
+
+def _copy_convs(path: str, net: nn.Module, convs, inits) -> None:
+    """Copy the ONNX Conv nodes' weights (in execution order) into `net`'s
+    Conv2d modules, folded BatchNorms set to the identity."""
     order = _conv_order(net)
     if len(order) != len(convs):
-        raise ValueError(f"{path}: {len(convs)} convolutions, RTNet(width={width}) has {len(order)}")
+        raise ValueError(f"{path}: {len(convs)} convolutions, {type(net).__name__} has {len(order)}")
     with torch.no_grad():
         for k, (node, (conv, bn)) in enumerate(zip(convs, order)):
             w = inits.get(node.input[1])
@@ -84,7 +113,6 @@ def rt_from_onnx(path: str) -> models.RTNet:
                 conv.bias.copy_(torch.from_numpy(np.array(b, dtype=np.float32)))
             else:
                 raise ValueError(f"{path}: conv {k} has a bias but the network's conv has none and no BatchNorm")
-    return net.eval()
 
 
 def freeze_bn(net: nn.Module) -> None:

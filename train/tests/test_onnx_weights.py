@@ -51,7 +51,7 @@ class RecoverFromOnnx(unittest.TestCase):
         with tempfile.TemporaryDirectory() as d:
             p = os.path.join(d, "x.onnx")
             onnx.save(helper.make_model(g), p)
-            with self.assertRaisesRegex(ValueError, "not an rt model"):
+            with self.assertRaisesRegex(ValueError, "not a keypoint model"):
                 onnx_weights.rt_from_onnx(p)
 
 
