@@ -29,7 +29,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use ibvs_sim::render::testset::{self, MotionSpec, PoseSpec, TestImage};
 use ibvs_sim::render::{
-    Intrinsics, PhotoBank, PhotoMix, RENDERER_VERSION, Scene, SceneParams, look_at_pose,
+    Intrinsics, Motion, PhotoBank, PhotoMix, RENDERER_VERSION, Scene, SceneParams, look_at_pose,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -181,17 +181,10 @@ fn draw(rng: &mut ChaCha8Rng, k: Intrinsics, id: usize, mix: Mix) -> TestImage {
                 continue;
             }
             if subset == "motion_blur" || rng.random_bool(0.1) {
-                t.motion = Some(MotionSpec {
-                    twist: [
-                        rng.random_range(-0.12..0.12),
-                        rng.random_range(-0.12..0.12),
-                        rng.random_range(-0.05..0.05),
-                        rng.random_range(-0.6..0.6),
-                        rng.random_range(-0.6..0.6),
-                        rng.random_range(-0.3..0.3),
-                    ],
-                    exposure_s: rng.random_range(0.004..0.02),
-                });
+                t.motion = Some(MotionSpec::from(Motion::random_exposure(
+                    rng,
+                    [0.004, 0.02],
+                )));
             }
             return t;
         }

@@ -447,17 +447,9 @@ impl Generator {
                 plan.scenes.push(self.scene(&mut rng, center, yaw));
             }
             let pose = self.camera(&q);
-            let motion = rng.random_bool(BLUR_PROBABILITY).then(|| Motion {
-                twist: [
-                    rng.random_range(-0.12..0.12),
-                    rng.random_range(-0.12..0.12),
-                    rng.random_range(-0.05..0.05),
-                    rng.random_range(-0.6..0.6),
-                    rng.random_range(-0.6..0.6),
-                    rng.random_range(-0.3..0.3),
-                ],
-                exposure_s: rng.random_range(0.008..0.02),
-            });
+            let motion = rng
+                .random_bool(BLUR_PROBABILITY)
+                .then(|| Motion::random(&mut rng));
             plan.frames.push(FramePlan {
                 index: first + k,
                 trajectory: t,

@@ -19,21 +19,31 @@
 mod apriltag;
 mod board;
 mod camera_model;
+mod compile;
+mod frame;
+mod geom;
 mod jpeg;
+mod materials;
+mod objects;
+mod pass;
 mod photo;
-mod raster;
+mod renderer;
+mod sample;
 mod scene;
+mod sensor;
 #[cfg(target_arch = "x86_64")]
 mod simd;
 pub mod testset;
 mod texture;
 mod truth;
+mod view;
 
 pub use apriltag::{TAG36H11_CODES, tag36h11_pattern};
 pub use board::{BoardImage, BoardLook, Checkerboard};
 pub use camera_model::{CameraModel, Distortion, Intrinsics};
+pub use compile::Scene;
 pub use photo::{PHOTO_SIDE, PhotoBank, PhotoError};
-pub use raster::{FrameOptions, Motion, Renderer, Scene};
+pub use renderer::{FrameOptions, Motion, Renderer};
 pub use scene::{
     AprilTagParams, BagParams, Distractor, DistractorShape, Lighting, Pattern, PhotoMix, PhotoRef,
     Ranges, SceneParams, Sensor, Shadow, TableKind, TableParams, TagParams, Target,

@@ -64,6 +64,15 @@ pub struct MotionSpec {
     pub exposure_s: f64,
 }
 
+impl From<Motion> for MotionSpec {
+    fn from(m: Motion) -> Self {
+        Self {
+            twist: m.twist,
+            exposure_s: m.exposure_s,
+        }
+    }
+}
+
 /// One image of a test set.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TestImage {
@@ -307,17 +316,8 @@ pub fn generate_v1() -> TestSetSpec {
             let Some(pose) = found else {
                 continue;
             };
-            let motion = (subset == "motion_blur").then(|| MotionSpec {
-                twist: [
-                    rng.random_range(-0.12..0.12),
-                    rng.random_range(-0.12..0.12),
-                    rng.random_range(-0.05..0.05),
-                    rng.random_range(-0.6..0.6),
-                    rng.random_range(-0.6..0.6),
-                    rng.random_range(-0.3..0.3),
-                ],
-                exposure_s: rng.random_range(0.008..0.02),
-            });
+            let motion =
+                (subset == "motion_blur").then(|| MotionSpec::from(Motion::random(&mut rng)));
             images.push(TestImage {
                 id: format!("{subset}-{n:03}"),
                 subset: subset.to_owned(),
