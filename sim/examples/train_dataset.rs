@@ -16,6 +16,14 @@
 //! cargo run --release -p ibvs-sim --example train_dataset -- --count 3500 --seed 16 --photos data/photos --out data/p16
 //! ```
 //!
+//! `--look train` draws renderer-v4 scenes from the training appearance
+//! families (`ibvs_sim::render::look`): new papers, prints, pillow shapes,
+//! tables, look-alike distractors and light, the bag 20–150 px long, and
+//! with `--empty-share F` that share of frames with no tea bag in view
+//! (labelled `nan`: nothing to find). It writes `factors.csv` (each image's
+//! factor values). `--look held-out-paper` etc. draw held-out families
+//! (validation sets; never train on them).
+//!
 //! `--photos DIR` (a [`PhotoBank`] folder, e.g. written by
 //! `python -m train photos`) puts real photographs on tables and
 //! distractors ([`PhotoMix::default`] rates, drawn from each image's seed on
@@ -29,8 +37,10 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use ibvs_sim::render::testset::{self, MotionSpec, PoseSpec, TestImage};
 use ibvs_sim::render::{
-    Intrinsics, Motion, PhotoBank, PhotoMix, RENDERER_VERSION, Scene, SceneParams, look_at_pose,
+    Distortion, Intrinsics, LookFactors, Motion, PhotoBank, PhotoMix, RENDERER_VERSION, Renderer,
+    Scene, SceneParams, Split, look_at_pose,
 };
+use nalgebra::Isometry3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -48,6 +58,8 @@ struct Args {
     testset: Option<PathBuf>,
     mix: Mix,
     photos: Option<PathBuf>,
+    look: Option<Split>,
+    empty_share: f64,
 }
 
 /// How often each subset is drawn. `Default` is the mix the shipped model
@@ -83,6 +95,8 @@ fn parse_args() -> Result<Args> {
         testset: None,
         mix: Mix::Default,
         photos: None,
+        look: None,
+        empty_share: 0.0,
     };
     let mut it = std::env::args().skip(1);
     while let Some(k) = it.next() {
@@ -93,6 +107,13 @@ fn parse_args() -> Result<Args> {
             "--out" => a.out = PathBuf::from(v()?),
             "--testset" => a.testset = Some(PathBuf::from(v()?)),
             "--photos" => a.photos = Some(PathBuf::from(v()?)),
+            "--look" => {
+                let n = v()?;
+                a.look = Some(Split::from_name(&n).with_context(|| {
+                    format!("--look: unknown families {n:?} (train, held-out-paper, held-out-table, held-out-font, held-out-all)")
+                })?)
+            }
+            "--empty-share" => a.empty_share = v()?.parse().context("--empty-share")?,
             "--mix" => {
                 a.mix = match v()?.as_str() {
                     "default" => Mix::Default,
@@ -101,7 +122,7 @@ fn parse_args() -> Result<Args> {
                 }
             }
             _ => bail!(
-                "unknown argument {k} (--count N --seed S --out DIR [--mix default|hard] [--photos DIR] [--testset FILE])"
+                "unknown argument {k} (--count N --seed S --out DIR [--mix default|hard] [--look FAMILIES [--empty-share F]] [--photos DIR] [--testset FILE])"
             ),
         }
     }
@@ -167,6 +188,7 @@ fn draw(rng: &mut ChaCha8Rng, k: Intrinsics, id: usize, mix: Mix) -> TestImage {
                 seed,
                 pose: PoseSpec::from_isometry(&pose),
                 motion: None,
+                look: None,
                 intrinsics: Some(k),
                 renderer_version: RENDERER_VERSION,
             };
@@ -214,6 +236,53 @@ fn render(
     Ok((gt, format!("{table},{}", dist.join(";"))))
 }
 
+/// One renderer-v4 image: a look from `split`'s families on a general
+/// scene, the bag 20–150 px long (`testset::bag_view`), or with
+/// probability `empty_share` out of view (`testset::empty_view`).
+fn draw_v4(
+    rng: &mut ChaCha8Rng,
+    k: Intrinsics,
+    id: usize,
+    split: Split,
+    empty_share: f64,
+) -> TestImage {
+    let renderer = Renderer::new(k, Distortion::default()).expect("valid intrinsics");
+    loop {
+        let empty = rng.random_bool(empty_share);
+        let mut t = TestImage {
+            id: format!("{id:05}"),
+            subset: if empty {
+                testset::EMPTY_SUBSET
+            } else {
+                "general"
+            }
+            .to_owned(),
+            seed: rng.random(),
+            pose: PoseSpec::from_isometry(&Isometry3::identity()),
+            motion: None,
+            look: Some(split),
+            intrinsics: Some(k),
+            renderer_version: RENDERER_VERSION,
+        };
+        let p = t.scene_params();
+        let Some(bag) = p.bag() else { continue };
+        let view = if empty {
+            testset::empty_view(rng, &renderer, &p, bag.center)
+        } else {
+            testset::bag_view(rng, &renderer, &p, bag.center, bag.length)
+        };
+        let Some(pose) = view else { continue };
+        t.pose = PoseSpec::from_isometry(&pose);
+        if rng.random_bool(0.1) {
+            t.motion = Some(MotionSpec::from(Motion::random_exposure(
+                rng,
+                [0.004, 0.02],
+            )));
+        }
+        return t;
+    }
+}
+
 fn write_dataset(
     out: &Path,
     images: &[TestImage],
@@ -228,6 +297,7 @@ fn write_dataset(
     // q = 0), every image is its own trajectory, `condition` = subset.
     let mut frames = String::from("file,trajectory,q1,q2,q3,q4,scene_seed,source,condition\n");
     let mut photos = String::from("file,table_photo,distractor_photos\n");
+    let mut factors = format!("file,{},empty,bag_px\n", LookFactors::CSV_HEADER);
     let mut files = Vec::with_capacity(images.len());
     for (i, t) in images.iter().enumerate() {
         let k = t.intrinsics.unwrap_or_else(Intrinsics::zed_mini_320x180);
@@ -246,9 +316,26 @@ fn write_dataset(
         let rel = gt.relative(k.width, k.height);
         write!(labels, "{file}")?;
         for c in rel {
-            write!(labels, ",{:.7},{:.7}", c[0], c[1])?;
+            if t.is_empty() {
+                labels.push_str(",nan,nan");
+            } else {
+                write!(labels, ",{:.7},{:.7}", c[0], c[1])?;
+            }
         }
         labels.push('\n');
+        if let Some(f) = t.scene_params().look.map(|l| l.factors) {
+            let c = &gt.corners;
+            let long = (0..4)
+                .map(|i| (c[i][0] - c[(i + 1) % 4][0]).hypot(c[i][1] - c[(i + 1) % 4][1]))
+                .fold(0.0_f64, f64::max);
+            writeln!(
+                factors,
+                "{file},{},{},{:.1}",
+                f.csv_row(),
+                t.is_empty(),
+                long
+            )?;
+        }
         writeln!(
             frames,
             "{file},{i},0,0,0,0,{},sim-look-at,{}",
@@ -264,6 +351,9 @@ fn write_dataset(
     }
     std::fs::write(out.join("labels.csv"), labels)?;
     std::fs::write(out.join("frames.csv"), frames)?;
+    if images.iter().any(|t| t.look.is_some()) {
+        std::fs::write(out.join("factors.csv"), factors)?;
+    }
     if let Some(bank) = bank {
         std::fs::write(out.join("photos.csv"), photos)?;
         let names: String = bank.names().iter().map(|n| format!("{n}\n")).collect();
@@ -304,7 +394,12 @@ fn main() -> Result<()> {
         None => {
             let k = Intrinsics::zed_mini_320x180();
             let mut rng = ChaCha8Rng::seed_from_u64(a.seed);
-            (0..a.count).map(|i| draw(&mut rng, k, i, a.mix)).collect()
+            match a.look {
+                None => (0..a.count).map(|i| draw(&mut rng, k, i, a.mix)).collect(),
+                Some(split) => (0..a.count)
+                    .map(|i| draw_v4(&mut rng, k, i, split, a.empty_share))
+                    .collect(),
+            }
         }
     };
     let bank = match &a.photos {

@@ -5,8 +5,9 @@ use std::sync::Arc;
 use super::RenderError;
 use super::apriltag::tag36h11_pattern;
 use super::geom::{Bbox, Local, scale3};
+use super::look::Relief;
 use super::materials::{bag_texture, detail_texture, table_texture, white_balance};
-use super::objects::{BagGeom, Obj, ObjPhoto, Segments, Shape, TagsGeom, TargetGeom};
+use super::objects::{BagGeom, Obj, ObjPhoto, ReliefGeom, Segments, Shape, TagsGeom, TargetGeom};
 use super::photo::PhotoBank;
 use super::scene::{
     AprilTagParams, BagParams, DistractorShape, Pattern, PhotoRef, SceneParams, Shadow, Target,
@@ -98,7 +99,11 @@ impl Scene {
         let shadow = params.shadow.as_ref().map(compile_shadow);
         let l = &params.lighting;
         let wb = white_balance(l.color_temp_k);
-        let gain = wb.map(|w| w * l.exposure.max(0.0));
+        let tint = params.look.as_ref().map_or([1.0; 3], |l| l.light_tint);
+        let gain = match &params.look {
+            None => wb.map(|w| w * l.exposure.max(0.0)),
+            Some(_) => std::array::from_fn(|c| wb[c] * l.exposure.max(0.0) * tint[c].max(0.0)),
+        };
         let detail = detail_texture(hash64(seed ^ 0xDE7A));
         let detail_r = detail.data.iter().map(|t| t[0]).chain([0; 3]).collect();
         let (shape_boxes, bag_bbox, shapes_bbox) = shape_boxes(&target, &above, &below);
@@ -170,7 +175,12 @@ fn compile_bag(params: &SceneParams, b: &BagParams) -> Result<BagGeom, RenderErr
     }
     let frame = Local::new(b.center, b.yaw);
     let (hl, hw) = (b.length as f32 / 2.0, b.width as f32 / 2.0);
-    let (tex, texel_per_m) = bag_texture(b, seed);
+    let (tex, texel_per_m) = bag_texture(b, seed, params.look.as_ref())?;
+    let relief = params
+        .look
+        .as_ref()
+        .and_then(|l| l.relief.as_ref())
+        .map(|r| relief_geom(params, b, r));
     let center = [b.center[0] as f32, b.center[1] as f32];
     let bbox = Bbox::around(center, (hl * hl + hw * hw).sqrt() + 0.004);
     let az = params.lighting.azimuth as f32 - b.yaw as f32;
@@ -231,7 +241,27 @@ fn compile_bag(params: &SceneParams, b: &BagParams) -> Result<BagGeom, RenderErr
         cord_bbox: cord_bbox.unwrap_or(Bbox::EMPTY),
         string_color: scale3(b.paper, 0.95),
         tag,
+        relief,
     })
+}
+
+/// The height field of a v4 bag and its light: the lamp at the lighting's
+/// azimuth, 50° above the table.
+fn relief_geom(params: &SceneParams, b: &BagParams, r: &Relief) -> ReliefGeom {
+    let l = &params.lighting;
+    let az = (l.azimuth - b.yaw) as f32;
+    let el = 50f32.to_radians();
+    let (a, d) = (l.ambient.max(0.0), l.directional.max(0.0));
+    ReliefGeom {
+        relief: r.clone(),
+        hl: b.length / 2.0,
+        hw: b.width / 2.0,
+        seal: b.seal_width,
+        hmax: r.max_height() as f32,
+        outline_hmax: r.max_outline_height() as f32,
+        to_light: [el.cos() * az.cos(), el.cos() * az.sin(), el.sin()],
+        directional_share: if a + d > 0.0 { d / (a + d) } else { 0.0 },
+    }
 }
 
 /// The AprilTag sheet.

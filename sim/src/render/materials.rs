@@ -1,7 +1,10 @@
 //! Procedural textures of a scene: table materials, fine grain, the tea
 //! bag's paper, and the light's white balance.
 
+use super::RenderError;
+use super::fonts;
 use super::geom::{mix, scale3, sd_round_rect, smoothstep};
+use super::look::{Look, Print};
 use super::scene::{BagParams, SceneParams, TableKind};
 use super::texture::{Texture, fbm, fbm_p, hash64, value_noise, value_noise_p};
 
@@ -87,10 +90,76 @@ pub(super) fn table_texture(p: &SceneParams) -> (Texture, f32) {
                 let blot = fbm_p(x, y, n, n, 4, seed ^ 7);
                 scale3(mix(a, b, blot), 0.93 + 0.14 * low)
             }
+            kind => v4_table(kind, x, y, n, seed, a, b, low),
         };
         [rgb[0], rgb[1], rgb[2], 0.0]
     });
     (tex, k)
+}
+
+/// The renderer-v4 table materials at tile point (x, y) in [0, 1)², `n`
+/// features across the tile (each periodic over it, so the tile repeats
+/// without a seam).
+#[allow(clippy::too_many_arguments)]
+fn v4_table(
+    kind: TableKind,
+    x: f32,
+    y: f32,
+    n: i32,
+    seed: u64,
+    a: [f32; 3],
+    b: [f32; 3],
+    low: f32,
+) -> [f32; 3] {
+    let tau = std::f32::consts::TAU;
+    let nf = n as f32;
+    match kind {
+        TableKind::Planks => {
+            // Planks across y, each with its own tone and ring phase, a
+            // dark seam between neighbours.
+            let fy = y * nf;
+            let iy = fy.floor();
+            let ty = fy - iy;
+            let pr = value_noise_p(iy + 0.5, 0.5, seed ^ 21, n, 1);
+            let warp = fbm_p(x, y, 1, 6, 3, seed ^ 22);
+            let g = fy * 7.0 + 1.5 * warp + 10.0 * pr;
+            let ring = (0.5 + 0.5 * (g * tau).sin()).powi(4);
+            let pores = value_noise_p(x * 40.0, y * 900.0, seed ^ 3, 40, 900);
+            let streak = smoothstep(0.6, 0.95, pores);
+            let base = mix(a, b, (0.5 * ring + 0.4 * streak).min(1.0));
+            let seam = 1.0 - 0.75 * (1.0 - smoothstep(0.0, 0.04, ty.min(1.0 - ty)));
+            scale3(base, (0.8 + 0.4 * pr) * seam * (0.9 + 0.2 * low))
+        }
+        TableKind::Stripes | TableKind::Check => {
+            // Half of each period is the stripe: a triangle wave, softened.
+            let band = |t: f32| {
+                let tri = 2.0 * (t - t.floor() - 0.5).abs();
+                smoothstep(0.45, 0.55, tri)
+            };
+            let by = band(y * nf);
+            let t = if kind == TableKind::Check {
+                0.5 * (band(x * nf) + by)
+            } else {
+                by
+            };
+            // Threads: fine cross-hatched noise.
+            let m = 8 * n;
+            let th = value_noise_p(x * m as f32, y * m as f32, seed ^ 23, m, m);
+            scale3(
+                mix(b, a, t.clamp(0.0, 1.0)),
+                (0.88 + 0.18 * th) * (0.95 + 0.1 * low),
+            )
+        }
+        _ => {
+            // Stone: veins where a noise field crosses its median, speckles.
+            let v = fbm_p(x, y, n, n, 5, seed ^ 24);
+            let vein = 1.0 - smoothstep(0.0, 0.035, (v - 0.5).abs());
+            let sp = value_noise_p(x * 300.0, y * 300.0, seed ^ 25, 300, 300);
+            let speck = smoothstep(0.72, 0.9, sp);
+            let m = (0.6 * vein + 0.35 * speck + 0.3 * low).min(1.0);
+            scale3(mix(a, b, m), 0.9 + 0.2 * fbm_p(x, y, 3, 3, 3, seed ^ 26))
+        }
+    }
 }
 
 pub(super) fn detail_texture(seed: u64) -> Texture {
@@ -102,7 +171,11 @@ pub(super) fn detail_texture(seed: u64) -> Texture {
     })
 }
 
-pub(super) fn bag_texture(p: &BagParams, seed: u64) -> (Texture, f32) {
+pub(super) fn bag_texture(
+    p: &BagParams,
+    seed: u64,
+    look: Option<&Look>,
+) -> Result<(Texture, f32), RenderError> {
     const K: f32 = 4000.0; // texels per metre: 0.25 mm
     let (hl, hw) = (p.length as f32 / 2.0, p.width as f32 / 2.0);
     let (w, h) = (
@@ -125,6 +198,11 @@ pub(super) fn bag_texture(p: &BagParams, seed: u64) -> (Texture, f32) {
         let cy = (next() - 0.5) * (2.0 * (hw - seal) - 2.0 * lh).max(0.0);
         (ink, [cx, cy], [lw, lh])
     });
+    let print = match look {
+        Some(l) => PrintCover::new(&l.print)?,
+        None => PrintCover::None,
+    };
+    let fibre = look.map(|l| l.fibre);
     let tex = Texture::generate(w, h, |tx, ty| {
         let mx = tx / K - hl;
         let my = hw - ty / K;
@@ -143,7 +221,10 @@ pub(super) fn bag_texture(p: &BagParams, seed: u64) -> (Texture, f32) {
             seed ^ 12,
         );
         let cloud = fbm(mx * 250.0, my * 250.0, 3, seed ^ 13);
-        let mut col = scale3(paper, 0.9 + 0.07 * f1 + 0.05 * f2 + 0.06 * cloud);
+        let mut col = match fibre {
+            None => scale3(paper, 0.9 + 0.07 * f1 + 0.05 * f2 + 0.06 * cloud),
+            Some(k) => scale3(paper, 0.9 + k * (0.07 * f1 + 0.05 * f2) + 0.06 * cloud),
+        };
         let trans;
         if e < seal {
             // Crimped seal: fine ridges across the border, single thin layer.
@@ -194,9 +275,107 @@ pub(super) fn bag_texture(p: &BagParams, seed: u64) -> (Texture, f32) {
                     );
                 }
             }
+            if let Some((cov, ink)) = print.at(mx, my) {
+                let inked = [
+                    col[0] * ink[0] * 1.2,
+                    col[1] * ink[1] * 1.2,
+                    col[2] * ink[2] * 1.2,
+                ];
+                col = mix(col, inked, 0.85 * cov);
+            }
             trans = 0.04;
         }
         [col[0], col[1], col[2], trans]
     });
-    (tex, K)
+    Ok((tex, K))
+}
+
+/// Texels per metre of a text print's glyph mask (0.125 mm).
+const TEXT_K: f32 = 8000.0;
+
+/// Where a renderer-v4 print covers the bag (bag frame, metres).
+enum PrintCover {
+    None,
+    Blocks(Vec<([f32; 2], [f32; 2], [f32; 3])>),
+    Text {
+        mask: Vec<f32>,
+        w: usize,
+        h: usize,
+        center: [f32; 2],
+        cos: f32,
+        sin: f32,
+        ink: [f32; 3],
+    },
+}
+
+impl PrintCover {
+    fn new(print: &Print) -> Result<Self, RenderError> {
+        Ok(match print {
+            Print::None => PrintCover::None,
+            Print::Blocks(b) => PrintCover::Blocks(
+                b.iter()
+                    .map(|b| {
+                        (
+                            [b.center[0] as f32, b.center[1] as f32],
+                            [b.half[0] as f32, b.half[1] as f32],
+                            b.ink,
+                        )
+                    })
+                    .collect(),
+            ),
+            Print::Text(t) => {
+                let font = fonts::get(t.font).map_err(|source| RenderError::Font {
+                    field: "look.print",
+                    source,
+                })?;
+                let (w, h, mask) = fonts::rasterise(font, &t.text, t.height_m as f32 * TEXT_K);
+                PrintCover::Text {
+                    mask,
+                    w,
+                    h,
+                    center: [t.center[0] as f32, t.center[1] as f32],
+                    cos: t.angle.cos() as f32,
+                    sin: t.angle.sin() as f32,
+                    ink: t.ink,
+                }
+            }
+        })
+    }
+
+    /// Coverage (0–1] and ink at bag-frame point (mx, my), if any.
+    fn at(&self, mx: f32, my: f32) -> Option<(f32, [f32; 3])> {
+        match self {
+            PrintCover::None => None,
+            PrintCover::Blocks(b) => b.iter().rev().find_map(|(c, half, ink)| {
+                let d = sd_round_rect(mx - c[0], my - c[1], half[0], half[1], 0.0);
+                // Anti-aliased over a quarter millimetre (one bag texel).
+                let cov = smoothstep(0.000125, -0.000125, d);
+                (cov > 0.0).then_some((cov, *ink))
+            }),
+            PrintCover::Text {
+                mask,
+                w,
+                h,
+                center,
+                cos,
+                sin,
+                ink,
+            } => {
+                let (dx, dy) = (mx - center[0], my - center[1]);
+                let (ux, uy) = (cos * dx + sin * dy, -sin * dx + cos * dy);
+                let px = ux * TEXT_K + *w as f32 / 2.0 - 0.5;
+                let py = -uy * TEXT_K + *h as f32 / 2.0 - 0.5;
+                if px < 0.0 || py < 0.0 || px >= (*w - 1) as f32 || py >= (*h - 1) as f32 {
+                    return None;
+                }
+                let (ix, iy) = (px as usize, py as usize);
+                let (fx, fy) = (px - ix as f32, py - iy as f32);
+                let m = |x: usize, y: usize| mask[y * w + x];
+                let top = m(ix, iy) * (1.0 - fx) + m(ix + 1, iy) * fx;
+                let bot = m(ix, iy + 1) * (1.0 - fx) + m(ix + 1, iy + 1) * fx;
+                let cov = top * (1.0 - fy) + bot * fy;
+                (cov > 0.0).then_some((cov, *ink))
+            }
+        }
+    }
 }

@@ -20,9 +20,11 @@ mod apriltag;
 mod board;
 mod camera_model;
 mod compile;
+mod fonts;
 mod frame;
 mod geom;
 mod jpeg;
+pub mod look;
 mod materials;
 mod objects;
 mod pass;
@@ -42,6 +44,8 @@ pub use apriltag::{TAG36H11_CODES, tag36h11_pattern};
 pub use board::{BoardImage, BoardLook, Checkerboard};
 pub use camera_model::{CameraModel, Distortion, Intrinsics};
 pub use compile::Scene;
+pub use fonts::FontError;
+pub use look::{Look, LookFactors, LookRanges, Split};
 pub use photo::{PHOTO_SIDE, PhotoBank, PhotoError};
 pub use renderer::{FrameOptions, Motion, Renderer};
 pub use scene::{
@@ -52,7 +56,9 @@ pub use truth::{GroundTruth, corner_order};
 
 /// Version of the renderer's pixels. Datasets and models record it; bump it
 /// on any change that alters a rendered pixel for the same inputs.
-pub const RENDERER_VERSION: u32 = 3;
+/// Version 4 added appearance randomisation ([`look`]); scenes without a
+/// look render exactly as in version 3.
+pub const RENDERER_VERSION: u32 = 4;
 
 /// Why a frame could not be rendered.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -85,6 +91,14 @@ pub enum RenderError {
         name: String,
         /// " (no photo bank given)" or "".
         hint: &'static str,
+    },
+    /// A text print's font is missing or not the pinned file.
+    #[error("scene {field}: {source}")]
+    Font {
+        /// Which parameter (`look.print`).
+        field: &'static str,
+        /// Why.
+        source: FontError,
     },
 }
 

@@ -4,6 +4,7 @@
 use std::sync::Arc;
 
 use super::geom::{Bbox, Local, mix, scale3, sd_round_rect, smoothstep};
+use super::look::Relief;
 use super::scene::Pattern;
 use super::texture::{Texture, value_noise};
 
@@ -84,6 +85,16 @@ impl Obj {
                 let ink = (fr > 0.3 && fr < 0.7 && word > 0.45) as u8 as f32;
                 mix(self.color, self.color2, ink * 0.85)
             }
+            (None, Pattern::Cup) => {
+                // From above: a bright rim (8 % of the radius), the inner
+                // wall in shade, the drink (`color2`, darkened) at the bottom.
+                let [r, _] = self.half_extent();
+                let d = (lx * lx + ly * ly).sqrt() / r;
+                let rim = smoothstep(0.86, 0.9, d);
+                let wall = smoothstep(0.6, 0.86, d);
+                let drink = scale3(self.color2, 0.35);
+                mix(mix(drink, scale3(self.color, 0.6), wall), self.color, rim)
+            }
         };
         let shade = match self.shape {
             // A pen is a cylinder: darker towards its sides, a highlight on top.
@@ -126,6 +137,56 @@ pub(super) struct BagGeom {
     pub(super) seg_bboxes: Vec<Bbox>,
     pub(super) string_color: [f32; 3],
     pub(super) tag: Option<(Obj, [f32; 3])>,
+    /// The paper pillow's 3-D shape (renderer v4), if any.
+    pub(super) relief: Option<ReliefGeom>,
+}
+
+/// A renderer-v4 bag's height field and the light that shades it.
+#[derive(Debug, Clone)]
+pub(super) struct ReliefGeom {
+    pub(super) relief: Relief,
+    /// Half sizes and seal width (m), as `Relief::height` takes them.
+    pub(super) hl: f64,
+    pub(super) hw: f64,
+    pub(super) seal: f64,
+    /// The highest the paper gets (m).
+    pub(super) hmax: f32,
+    /// The highest the paper gets on the outline (m): how far a
+    /// silhouette can be displaced, times the ray's slope.
+    pub(super) outline_hmax: f32,
+    /// Direction towards the lamp in the bag frame (unit).
+    pub(super) to_light: [f32; 3],
+    /// Share of the directional light in the total.
+    pub(super) directional_share: f32,
+}
+
+impl ReliefGeom {
+    /// Height of the paper at bag-frame (lx, ly); 0 outside the outline.
+    #[inline]
+    pub(super) fn height(&self, lx: f32, ly: f32, inside: bool) -> f32 {
+        if inside {
+            self.relief
+                .height(f64::from(lx), f64::from(ly), self.hl, self.hw, self.seal)
+                as f32
+        } else {
+            0.0
+        }
+    }
+
+    /// Relative brightness of the paper at (lx, ly): Lambert's law on the
+    /// height field's normal against the flat paper's, for the directional
+    /// share of the light.
+    pub(super) fn shade(&self, lx: f32, ly: f32) -> f32 {
+        const E: f32 = 0.0003;
+        let h = |x: f32, y: f32| self.height(x, y, true);
+        let gx = (h(lx + E, ly) - h(lx - E, ly)) / (2.0 * E);
+        let gy = (h(lx, ly + E) - h(lx, ly - E)) / (2.0 * E);
+        let n = [-gx, -gy, 1.0];
+        let len = (n[0] * n[0] + n[1] * n[1] + 1.0).sqrt();
+        let l = self.to_light;
+        let cos = ((n[0] * l[0] + n[1] * l[1] + n[2] * l[2]) / len).max(0.0);
+        1.0 - self.directional_share + self.directional_share * cos / l[2]
+    }
 }
 
 impl BagGeom {

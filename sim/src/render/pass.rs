@@ -21,7 +21,8 @@ use nalgebra::Isometry3;
 
 use super::camera_model::Intrinsics;
 use super::compile::Scene;
-use super::geom::{Bbox, scale3};
+use super::geom::{Bbox, scale3, sd_round_rect};
+use super::objects::{BagGeom, ReliefGeom};
 #[cfg(target_arch = "x86_64")]
 use super::simd::{self, HitPose};
 #[cfg(target_arch = "x86_64")]
@@ -67,8 +68,10 @@ pub(super) fn render_pass(
     row: &mut [f32],
     on_row: impl FnMut(usize, &[f32]),
 ) {
+    // The kernels see the table plane only: a bag with a height field
+    // takes the scalar path.
     #[cfg(target_arch = "x86_64")]
-    if simd && std::arch::is_x86_feature_detected!("avx2") {
+    if simd && scene.relief_bag().is_none() && std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU supports AVX2 (checked just above).
         unsafe { render_pass_avx2(rays, scene, pose, rows, row, on_row) };
         return;
@@ -103,6 +106,8 @@ const BACKGROUND: [f32; 3] = [0.05, 0.05, 0.06];
 struct Pass<'a> {
     rays: &'a Rays<'a>,
     scene: &'a Scene,
+    /// The bag's height field, if it has one.
+    relief: Option<(&'a BagGeom, &'a ReliefGeom)>,
     w: usize,
     rm: [[f32; 3]; 3],
     c: [f32; 3],
@@ -143,6 +148,7 @@ fn render_pass_impl<const AVX2: bool>(
     let pass = Pass {
         rays,
         scene,
+        relief: scene.relief_bag(),
         w: rays.k.width as usize,
         rm,
         c,
@@ -177,7 +183,61 @@ impl Pass<'_> {
             return None;
         }
         let s = -cz / dz;
-        Some((cx + s * dx, cy + s * dy, s, dz))
+        let (x0, y0) = (cx + s * dx, cy + s * dy);
+        let Some((b, r)) = self.relief else {
+            return Some((x0, y0, s, dz));
+        };
+        // On the paper pillow: the first point, coming down the ray from
+        // the pillow's top, where the paper is at or above the ray. At
+        // height t the ray is over p0 + t · (dx, dy) / dz; march t down in
+        // twelve steps (under a millimetre each: no curl is thinner), then
+        // bisect the step that crossed the paper.
+        let (vx, vy) = (dx / dz, dy / dz);
+        if !b.bbox.contains(x0, y0, r.hmax * (vx.abs() + vy.abs())) {
+            return Some((x0, y0, s, dz));
+        }
+        let above = |t: f32| {
+            let (lx, ly) = b.frame.to_local(x0 + t * vx, y0 + t * vy);
+            r.height(lx, ly, sd_round_rect(lx, ly, b.hl, b.hw, b.r) < 0.0) >= t
+        };
+        const STEPS: usize = 12;
+        let mut t_up = r.hmax;
+        let mut t = 0.0;
+        for i in 1..=STEPS {
+            let ti = r.hmax * (1.0 - i as f32 / STEPS as f32);
+            if above(ti) {
+                // Paper at ti, ray above it at t_up: bisect.
+                let mut lo = ti;
+                for _ in 0..6 {
+                    let mid = 0.5 * (lo + t_up);
+                    if above(mid) {
+                        lo = mid;
+                    } else {
+                        t_up = mid;
+                    }
+                }
+                t = lo;
+                break;
+            }
+            t_up = ti;
+        }
+        Some((x0 + t * vx, y0 + t * vy, s, dz))
+    }
+
+    /// Whether the pixel whose ray meets the table at (x, y) may see a
+    /// lifted bag's silhouette: that lies off the outline by at most the
+    /// paper's height on the outline times the ray's slope |p − c| / cz,
+    /// so such pixels are supersampled although the table point is
+    /// farther than their footprint from the outline.
+    #[inline(always)]
+    fn near_relief_outline(&self, x: f32, y: f32, fp: f32) -> bool {
+        let Some((b, r)) = self.relief else {
+            return false;
+        };
+        let [cx, cy, cz] = self.c;
+        let slope = (x - cx).hypot(y - cy) / cz;
+        let (lx, ly) = b.frame.to_local(x, y);
+        sd_round_rect(lx, ly, b.hl, b.hw, b.r).abs() < fp + r.outline_hmax * slope * 1.1
     }
 
     /// Row `j` into `row`, span by span.
@@ -366,7 +426,7 @@ impl Pass<'_> {
             return BACKGROUND;
         }
         let (rgb, near) = self.scene.sample(x, y, fp);
-        if near >= fp {
+        if near >= fp && !self.near_relief_outline(x, y, fp) {
             return rgb;
         }
         // Near an edge: 4 × 4 supersampling with rays interpolated

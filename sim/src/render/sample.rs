@@ -3,7 +3,7 @@
 
 use super::compile::Scene;
 use super::geom::{Bbox, dist_segment, mix, scale3, sd_round_rect, smoothstep, soft_exp_neg};
-use super::objects::{Shape, TargetGeom};
+use super::objects::{BagGeom, ReliefGeom, Shape, TargetGeom};
 use super::scene::{SceneParams, Target};
 use super::view::{AO_REACH, BagView, TableSplat, TableView, tex_masks};
 
@@ -107,7 +107,10 @@ impl Scene {
                             t[1] * (1.0 - tr) + tab[1] * tr,
                             t[2] * (1.0 - tr) + tab[2] * tr,
                         ];
-                        return (col, near);
+                        return match &b.relief {
+                            None => (col, near),
+                            Some(r) => (scale3(col, r.shade(lx, ly)), near),
+                        };
                     }
                     // Contact shadow of the bag's thickness on the table.
                     let sds =
@@ -310,9 +313,20 @@ impl Scene {
 
     /// The four ground-truth points in the world with their tag ids.
     pub(super) fn truth_points(&self) -> ([[f64; 3]; 4], Option<[u32; 4]>) {
-        match &self.params.target {
-            Target::TeaBag(b) => (b.corners_world(), None),
-            Target::AprilTags(t) => (t.centers_world(), Some(t.ids)),
+        let ids = match &self.params.target {
+            Target::TeaBag(_) => None,
+            Target::AprilTags(t) => Some(t.ids),
+        };
+        (self.params.truth_points(), ids)
+    }
+
+    /// The tea bag when it has a 3-D shape (renderer v4): rays must then
+    /// be intersected with its height field, which only the scalar pass
+    /// does.
+    pub(super) fn relief_bag(&self) -> Option<(&BagGeom, &ReliefGeom)> {
+        match &self.target {
+            TargetGeom::Bag(b) => b.relief.as_ref().map(|r| (&**b, r)),
+            TargetGeom::Tags(_) => None,
         }
     }
 

@@ -21,6 +21,18 @@ pub enum TableKind {
     Cloth,
     /// Plain painted surface with low-frequency blotches and fine noise.
     Plain,
+    /// Wooden planks: grain along each plank, a dark seam between planks
+    /// (`feature_scale` is the plank width). Renderer v4.
+    Planks,
+    /// Cloth stripes of the two colours (`feature_scale`: stripe period).
+    /// Renderer v4.
+    Stripes,
+    /// Gingham check: the two colours' stripes crossed, their overlap
+    /// darkest (`feature_scale`: check period). Renderer v4.
+    Check,
+    /// Stone or concrete: speckles, veins and pits (`feature_scale`: vein
+    /// spacing). Renderer v4.
+    Stone,
 }
 
 /// The table's procedural texture.
@@ -217,6 +229,9 @@ pub enum Pattern {
     Stripes,
     /// Printed: text-like lines of the second colour.
     Print,
+    /// A cup seen from above (on a disc): a light rim around a dark drink.
+    /// Renderer v4.
+    Cup,
 }
 
 /// Another object on the table.
@@ -298,6 +313,10 @@ pub struct SceneParams {
     pub distractors: Vec<Distractor>,
     /// Sensor.
     pub sensor: Sensor,
+    /// Renderer-v4 appearance ([`SceneParams::apply_look`]); absent in
+    /// v3 scenes, which then render exactly as before.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub look: Option<super::look::Look>,
 }
 
 /// Ranges `SceneParams::random` draws from (uniform within each [lo, hi]).
@@ -470,7 +489,13 @@ fn table_params(rng: &mut ChaCha8Rng, kinds: &[TableKind]) -> TableParams {
             let b = a.map(|v| (v * 1.3).min(1.0));
             (a, b, rng.random_range(0.0025..0.005), 0.5)
         }
-        TableKind::Plain => {
+        // Renderer v4's kinds take their colours from a look
+        // (`SceneParams::apply_look`); drawn here they are painted like Plain.
+        TableKind::Plain
+        | TableKind::Planks
+        | TableKind::Stripes
+        | TableKind::Check
+        | TableKind::Stone => {
             let g = rng.random_range(0.05..0.6f32);
             let a = jitter(rng, [g, g, g * 0.97], 0.12);
             let b = a.map(|v| v * 0.85);
@@ -654,6 +679,7 @@ impl SceneParams {
             shadow,
             distractors,
             sensor,
+            look: None,
         }
     }
 
@@ -736,6 +762,27 @@ impl SceneParams {
         match &self.target {
             Target::TeaBag(b) => Some(b),
             Target::AprilTags(_) => None,
+        }
+    }
+
+    /// The four ground-truth points of the target in the world: the bag's
+    /// corners ([`BagParams::corners_world`]) lifted to the height of its
+    /// paper there when a v4 look gives it a 3-D shape, or the AprilTag
+    /// centres.
+    pub fn truth_points(&self) -> [[f64; 3]; 4] {
+        match &self.target {
+            Target::TeaBag(b) => {
+                let mut w = b.corners_world();
+                if let Some(r) = self.look.as_ref().and_then(|l| l.relief.as_ref()) {
+                    let (hl, hw) = (b.length / 2.0, b.width / 2.0);
+                    let local = [[hl, hw], [-hl, hw], [-hl, -hw], [hl, -hw]];
+                    for (p, l) in w.iter_mut().zip(local) {
+                        p[2] = r.height(l[0], l[1], hl, hw, b.seal_width);
+                    }
+                }
+                w
+            }
+            Target::AprilTags(t) => t.centers_world(),
         }
     }
 

@@ -2,6 +2,9 @@
 //! and the renderer version (kept under version control as JSON), never
 //! stored as PNGs. `sim/testsets/v1.json` is the first one; it is written by
 //! [`generate_v1`] (run the ignored test `write_testset_v1`) and then frozen.
+//! `sim/testsets/v2.json` ([`generate_v2`], renderer v4) draws every image
+//! from held-out appearance families ([`super::look::Split`]) and adds
+//! frames with no tea bag in view (subset `empty`).
 
 use std::path::{Path, PathBuf};
 
@@ -11,8 +14,8 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use super::{
-    Distortion, FrameOptions, GroundTruth, Intrinsics, Motion, RENDERER_VERSION, Ranges,
-    RenderError, Renderer, Scene, SceneParams, Shadow, look_at_pose,
+    Distortion, FrameOptions, GroundTruth, Intrinsics, LookRanges, Motion, RENDERER_VERSION,
+    Ranges, RenderError, Renderer, Scene, SceneParams, Shadow, Split, look_at_pose,
 };
 
 /// The named subsets, in file order.
@@ -24,6 +27,22 @@ pub const SUBSETS: [&str; 6] = [
     "motion_blur",
     "steep_view",
 ];
+
+/// The subsets of v2, in file order: one held-out family each, all of them
+/// at once, and frames with no tea bag in view.
+pub const V2_SUBSETS: [&str; 5] = [
+    "kraft_paper",
+    "check_table",
+    "serif_font",
+    "all_held_out",
+    "empty",
+];
+
+/// The subset of frames without a tea bag in view.
+pub const EMPTY_SUBSET: &str = "empty";
+
+/// Renderer version v1 was frozen with.
+pub const V1_RENDERER_VERSION: u32 = 3;
 
 /// Camera pose as stored in a spec: translation (m) and unit quaternion
 /// (x, y, z, w) of the camera frame in the world.
@@ -87,6 +106,9 @@ pub struct TestImage {
     /// Motion blur, if any.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub motion: Option<MotionSpec>,
+    /// Renderer-v4 look drawn from the seed with these families, if any.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub look: Option<Split>,
     /// Intrinsics (from the spec header).
     #[serde(skip)]
     pub intrinsics: Option<Intrinsics>,
@@ -159,7 +181,7 @@ pub fn load(path: &Path) -> Result<Vec<TestImage>, TestSetError> {
     }
     let mut out = spec.images;
     for t in &mut out {
-        if !SUBSETS.contains(&t.subset.as_str()) {
+        if !SUBSETS.contains(&t.subset.as_str()) && !V2_SUBSETS.contains(&t.subset.as_str()) {
             return Err(TestSetError::UnknownSubset {
                 path: path.to_owned(),
                 id: t.id.clone(),
@@ -197,6 +219,9 @@ impl TestImage {
     /// bottom-right (corner 3) from this pose.
     pub fn scene_params(&self) -> SceneParams {
         let mut p = SceneParams::random(self.seed, &subset_ranges(&self.subset));
+        if let Some(split) = self.look {
+            p.apply_look(self.seed, split, &LookRanges::default());
+        }
         if self.subset == "shadow_corner" {
             let k = self.intrinsics.unwrap_or_else(Intrinsics::zed_mini_320x180);
             let gt = super::truth::compute(
@@ -218,6 +243,11 @@ impl TestImage {
             p.shadow = Some(s);
         }
         p
+    }
+
+    /// Whether the frame has no tea bag in view (the detector must say so).
+    pub fn is_empty(&self) -> bool {
+        self.subset == EMPTY_SUBSET
     }
 
     /// Frame options (motion blur).
@@ -254,11 +284,15 @@ pub fn render_test_scene(
 /// occlusion by distractors: use [`render_test_image`] for that).
 pub fn ground_truth(t: &TestImage) -> GroundTruth {
     let k = t.intrinsics.unwrap_or_else(Intrinsics::zed_mini_320x180);
-    let p = SceneParams::random(t.seed, &subset_ranges(&t.subset));
+    let p = match t.look {
+        // Without a look the corners do not depend on the subset's shadow.
+        None => SceneParams::random(t.seed, &subset_ranges(&t.subset)),
+        Some(_) => t.scene_params(),
+    };
     super::truth::compute(
         &super::CameraModel::pinhole(k),
         &t.pose(),
-        p.bag().map(|b| b.corners_world()).unwrap_or_default(),
+        p.truth_points(),
         None,
         |_| false,
     )
@@ -324,17 +358,163 @@ pub fn generate_v1() -> TestSetSpec {
                 seed,
                 pose: PoseSpec::from_isometry(&pose),
                 motion,
+                look: None,
                 intrinsics: None,
-                renderer_version: RENDERER_VERSION,
+                renderer_version: V1_RENDERER_VERSION,
             });
             n += 1;
         }
     }
+    spec("v1", V1_RENDERER_VERSION, k, &SUBSETS, images)
+}
+
+/// A spec's header around its images.
+fn spec(
+    name: &str,
+    renderer_version: u32,
+    intrinsics: Intrinsics,
+    subsets: &[&str],
+    images: Vec<TestImage>,
+) -> TestSetSpec {
     TestSetSpec {
-        name: "v1".into(),
-        renderer_version: RENDERER_VERSION,
-        intrinsics: k,
-        subsets: SUBSETS.iter().map(|s| s.to_string()).collect(),
+        name: name.into(),
+        renderer_version,
+        intrinsics,
+        subsets: subsets.iter().map(|s| s.to_string()).collect(),
         images,
     }
+}
+
+/// How many images each v2 subset has.
+fn v2_count(subset: &str) -> usize {
+    if subset == EMPTY_SUBSET { 200 } else { 150 }
+}
+
+/// The held-out families of a v2 image: its subset's, or for an empty
+/// frame each held-out split in turn.
+fn v2_split(subset: &str, n: usize) -> Split {
+    match subset {
+        "kraft_paper" => Split::HeldOutPaper,
+        "check_table" => Split::HeldOutTable,
+        "serif_font" => Split::HeldOutFont,
+        "all_held_out" => Split::HeldOutAll,
+        _ => Split::ALL[1 + n % 4],
+    }
+}
+
+/// Build the v2 spec (renderer v4): 150 images in each of four held-out
+/// subsets — kraft paper, check cloth, the serif font, all three — with the
+/// bag 20–150 px long at 320 × 180 (camera 0.07–0.6 m away), tilts up to
+/// 35°, rolls up to ±35°, every corner ≥ 4 px inside and a tenth with
+/// motion blur; and 200 frames of the same scenes with the bag wholly out
+/// of view (every corner beyond one image side by 8 px or more).
+pub fn generate_v2() -> TestSetSpec {
+    let k = Intrinsics::zed_mini_320x180();
+    let renderer = Renderer::new(k, Distortion::default()).expect("valid intrinsics");
+    let mut rng = ChaCha8Rng::seed_from_u64(0x1B5D_7E57_0002);
+    let mut images = Vec::new();
+    for subset in V2_SUBSETS {
+        let mut n = 0;
+        while n < v2_count(subset) {
+            let mut t = TestImage {
+                id: format!("{subset}-{n:03}"),
+                subset: subset.to_owned(),
+                seed: rng.random(),
+                pose: PoseSpec::from_isometry(&Isometry3::identity()),
+                motion: None,
+                look: Some(v2_split(subset, n)),
+                intrinsics: Some(k),
+                renderer_version: RENDERER_VERSION,
+            };
+            let p = t.scene_params();
+            let Some(bag) = p.bag() else { continue };
+            let view = if subset == EMPTY_SUBSET {
+                empty_view(&mut rng, &renderer, &p, bag.center)
+            } else {
+                bag_view(&mut rng, &renderer, &p, bag.center, bag.length)
+            };
+            let Some(pose) = view else { continue };
+            t.pose = PoseSpec::from_isometry(&pose);
+            t.motion = rng
+                .random_bool(0.1)
+                .then(|| MotionSpec::from(Motion::random(&mut rng)));
+            t.intrinsics = None;
+            images.push(t);
+            n += 1;
+        }
+    }
+    spec("v2", RENDERER_VERSION, k, &V2_SUBSETS, images)
+}
+
+/// A camera pose that sees the bag of `p` whole, its long side drawn to be
+/// 20–150 px long; `None` after 200 tries.
+pub fn bag_view(
+    rng: &mut ChaCha8Rng,
+    renderer: &Renderer,
+    p: &SceneParams,
+    center: [f64; 2],
+    length: f64,
+) -> Option<Isometry3<f64>> {
+    let k = renderer.intrinsics();
+    for _ in 0..200 {
+        let px = rng.random_range(20.0..150.0);
+        let d = (k.fx * length / px).clamp(0.07, 0.6);
+        let tilt = rng.random_range(0.0..0.6);
+        let az = std::f64::consts::PI + rng.random_range(-1.2..1.2);
+        let roll = rng.random_range(-0.6..0.6);
+        let aim = [
+            center[0] + rng.random_range(-0.01..0.01),
+            center[1] + rng.random_range(-0.01..0.01),
+            0.0,
+        ];
+        let pose = look_at_pose(aim, d, tilt, az, roll);
+        let gt = super::truth::compute(renderer.model(), &pose, p.truth_points(), None, |_| false);
+        let inside = gt.corners.iter().all(|c| {
+            c[0] >= 4.0
+                && c[0] <= f64::from(k.width) - 4.0
+                && c[1] >= 4.0
+                && c[1] <= f64::from(k.height) - 4.0
+        });
+        if inside {
+            return Some(pose);
+        }
+    }
+    None
+}
+
+/// A camera pose over the table of `p` that sees none of its tea bag:
+/// every corner beyond the same image side by 8 px or more (so no edge
+/// crosses the image either); `None` after 200 tries.
+pub fn empty_view(
+    rng: &mut ChaCha8Rng,
+    renderer: &Renderer,
+    p: &SceneParams,
+    center: [f64; 2],
+) -> Option<Isometry3<f64>> {
+    let k = renderer.intrinsics();
+    let (w, h) = (f64::from(k.width), f64::from(k.height));
+    for _ in 0..200 {
+        let r = rng.random_range(0.08..0.3);
+        let a = rng.random_range(0.0..std::f64::consts::TAU);
+        let aim = [center[0] + r * a.cos(), center[1] + r * a.sin(), 0.0];
+        let d = rng.random_range(0.1..0.45);
+        let tilt = rng.random_range(0.0..0.6);
+        let az = std::f64::consts::PI + rng.random_range(-1.2..1.2);
+        let roll = rng.random_range(-0.6..0.6);
+        let pose = look_at_pose(aim, d, tilt, az, roll);
+        let gt = super::truth::compute(renderer.model(), &pose, p.truth_points(), None, |_| false);
+        let c = &gt.corners;
+        if gt.depth.iter().any(|z| *z <= 0.0) || c.iter().any(|q| !q[0].is_finite()) {
+            continue;
+        }
+        let beyond = |f: &dyn Fn(&[f64; 2]) -> bool| c.iter().all(f);
+        if beyond(&|q| q[0] < -8.0)
+            || beyond(&|q| q[0] > w + 8.0)
+            || beyond(&|q| q[1] < -8.0)
+            || beyond(&|q| q[1] > h + 8.0)
+        {
+            return Some(pose);
+        }
+    }
+    None
 }

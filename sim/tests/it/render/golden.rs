@@ -1,4 +1,5 @@
-//! Golden hashes of rendered frames: renderer version 3's exact bytes for a
+//! Golden hashes of rendered frames: renderer version 3's exact bytes (which
+//! version 4 keeps for every scene without a look) for a
 //! few scenes covering the table, the tea bag (string, tag, label), the
 //! AprilTag sheet, distractors, lens distortion, motion blur, JPEG, a view
 //! above the horizon, the SIMD and scalar paths and the threaded split.
@@ -8,8 +9,7 @@
 
 use ibvs_sim::render::{Intrinsics, RENDERER_VERSION, Ranges, Renderer, Scene};
 
-#[path = "../../support/frames.rs"]
-mod frames;
+use super::frames;
 
 /// One frame of `examples/render_hashes.rs`'s matrix at 320 × 180.
 fn frame(
@@ -39,7 +39,8 @@ fn frame(
 
 #[test]
 fn frames_match_renderer_v3_bytes() {
-    assert_eq!(RENDERER_VERSION, 3, "re-record the golden hashes");
+    // Version 4 only added looks: scenes without one keep v3's bytes.
+    assert_eq!(RENDERER_VERSION, 4, "re-record the golden hashes");
     // (ranges, seed, pose, distorted, hash)
     let cases: [(Ranges, u64, usize, bool, u64); 6] = [
         // JPEG, bag with string and tag.

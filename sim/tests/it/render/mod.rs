@@ -3,7 +3,10 @@
 
 mod apriltag;
 mod contact_sheet;
+#[path = "../../support/frames.rs"]
+mod frames;
 mod golden;
+mod look;
 mod photos;
 mod probe;
 mod projection;

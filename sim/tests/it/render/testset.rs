@@ -1,9 +1,81 @@
 //! The frozen test set renders, and every ground-truth corner is in view.
 
-use ibvs_sim::render::testset::{self, SUBSETS};
+use ibvs_sim::render::testset::{self, SUBSETS, V2_SUBSETS};
+
+use super::frames;
 
 fn spec_path() -> std::path::PathBuf {
     std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("testsets/v1.json")
+}
+
+fn v2_path() -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("testsets/v2.json")
+}
+
+#[test]
+#[ignore = "tool: (re)writes sim/testsets/v2.json; the committed file is frozen"]
+fn write_testset_v2() {
+    let spec = testset::generate_v2();
+    let json = serde_json::to_string_pretty(&spec).unwrap();
+    std::fs::write(v2_path(), json + "\n").unwrap();
+}
+
+/// FNV-1a of the first image of each v2 subset, as frozen.
+const V2_FIRST: [(&str, u64); 5] = [
+    ("kraft_paper-000", 0x9e47_cca6_4648_6f7c),
+    ("check_table-000", 0xff07_1a4a_826b_98d7),
+    ("serif_font-000", 0xe8a9_5638_2cc9_e5c5),
+    ("all_held_out-000", 0x52c0_7a3a_d347_5b7b),
+    ("empty-000", 0xfb32_bd5a_686c_5a4d),
+];
+
+/// CI's only check of v2 (its accuracy is measured once, by hand, at the
+/// end of a model's training): it loads, has its subsets' sizes, the frames
+/// without a tea bag see none of it, and the first image of each subset
+/// renders to its frozen bytes.
+#[test]
+fn v2_loads_and_its_first_images_render_as_frozen() {
+    let images = testset::load(&v2_path()).expect("load v2");
+    let bag = images.iter().filter(|t| !t.is_empty()).count();
+    let empty = images.iter().filter(|t| t.is_empty()).count();
+    assert!(
+        bag >= 600 && empty >= 200,
+        "{bag} with a tea bag, {empty} without"
+    );
+    for s in V2_SUBSETS {
+        assert!(images.iter().any(|t| t.subset == s), "subset {s}");
+    }
+    assert!(
+        images
+            .iter()
+            .all(|t| t.look.is_some() && t.renderer_version == 4)
+    );
+    let k = images[0].intrinsics.unwrap();
+    let mut buf = vec![0u8; 3 * k.width as usize * k.height as usize];
+    let mut got = Vec::new();
+    for (id, _) in V2_FIRST {
+        let t = images.iter().find(|t| t.id == id).expect(id);
+        let gt = testset::render_test_image(t, &mut buf).unwrap_or_else(|e| panic!("{id}: {e}"));
+        assert_eq!(
+            gt.all_in_image(),
+            !t.is_empty(),
+            "{id}: corners {:?}",
+            gt.corners
+        );
+        got.push((id, frames::fnv(&buf)));
+    }
+    assert_eq!(got, V2_FIRST, "re-record only with a new test set");
+    for t in images.iter().filter(|t| t.is_empty()).take(40) {
+        let gt = testset::ground_truth(t);
+        assert!(
+            gt.corners
+                .iter()
+                .all(|c| !(0.0..320.0).contains(&c[0]) || !(0.0..180.0).contains(&c[1])),
+            "{}: {:?}",
+            t.id,
+            gt.corners
+        );
+    }
 }
 
 #[test]
