@@ -2,7 +2,8 @@
 permutations for flips, and photometric augmentation.
 
 DIR/labels.csv: `file,x1,y1,x2,y2,x3,y3,x4,y4`, relative coordinates
-(u/W, v/H) in TL,TR,BR,BL order; DIR/images/*.png RGB 320x180;
+(u/W, v/H) in TL,TR,BR,BL order, or eight `nan` for a frame with no tea
+bag in view (`has_bag`); DIR/images/*.png RGB 320x180;
 DIR/splits/*.txt: one file (relative to DIR) per line.
 """
 
@@ -59,10 +60,17 @@ def read_labels(root: str) -> dict[str, np.ndarray]:
                 v = np.array([float(x) for x in row[1:9]], dtype=np.float32)
             except ValueError as e:
                 raise DatasetError(f"{path}:{lineno}: {e}") from None
-            if not np.all(np.isfinite(v)):
-                raise DatasetError(f"{path}:{lineno}: non-finite coordinate")
+            # All eight `nan`: a frame with no tea bag in view (renderer v4's
+            # empty frames); anything else non-finite is an error.
+            if not np.all(np.isfinite(v)) and not np.all(np.isnan(v)):
+                raise DatasetError(f"{path}:{lineno}: non-finite coordinate (a frame without a tea bag has all eight `nan`)")
             out[row[0]] = v
     return out
+
+
+def has_bag(labels: np.ndarray) -> np.ndarray:
+    """[N] bool: the frame shows a tea bag (its label is not all `nan`)."""
+    return np.isfinite(np.asarray(labels)).all(-1)
 
 
 def read_list(root: str, list_path: str | None) -> list[str] | None:

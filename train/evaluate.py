@@ -9,6 +9,10 @@ import numpy as np
 from . import data, metrics
 
 
+# The daemon's default minimum corner score (src/detect/onnx.rs).
+MIN_SCORE = 0.5
+
+
 def preprocess_from(sess):
     meta = sess.get_modelmeta().custom_metadata_map
     scale = float(meta.get("ibvsd.scale", 1 / 255))
@@ -53,17 +57,31 @@ def evaluate(model: str, root: str, list_path: str | None, threads: int = 2, lim
     scale, mean, std, layout = preprocess_from(sess)
     imgs = data.images(ds, cache=True, log=None)
     preds = np.zeros((len(ds), 8), np.float32)
+    scores = np.ones((len(ds), 4), np.float32)
+    outputs = [o.name for o in sess.get_outputs()]
     for i in range(len(ds)):
         x = (np.asarray(imgs[i], np.float32) * scale - mean) / std
         x = x[None] if layout == "NHWC" else x.transpose(2, 0, 1)[None]
-        preds[i] = sess.run(["corners"], {"image": np.ascontiguousarray(x, np.float32)})[0].reshape(8)
-    s = metrics.summary(preds, ds.labels)
+        out = sess.run(outputs, {"image": np.ascontiguousarray(x, np.float32)})
+        preds[i] = out[outputs.index("corners")].reshape(8)
+        if "scores" in outputs:
+            scores[i] = out[outputs.index("scores")].reshape(4)
+    bag = data.has_bag(ds.labels)
+    s = metrics.summary(preds[bag], ds.labels[bag]) if bag.any() else {"n": 0}
+    # Frames without a tea bag: a false positive is a frame whose every
+    # corner scores at least the daemon's default threshold (0.5).
+    accepted = scores.min(1) >= MIN_SCORE
+    s["empty_frames"] = int((~bag).sum())
+    s["false_positives"] = int((accepted & ~bag).sum())
+    s["bag_frames_accepted"] = int((accepted & bag).sum())
     subsets = subset_of(root, ds.files)
     if subsets:
         s["subsets"] = {}
         for name in sorted(set(subsets)):
-            ix = [i for i, v in enumerate(subsets) if v == name]
-            s["subsets"][name] = metrics.summary(preds[ix], ds.labels[ix])
+            ix = np.array([i for i, v in enumerate(subsets) if v == name])
+            b = ix[bag[ix]]
+            s["subsets"][name] = metrics.summary(preds[b], ds.labels[b]) if len(b) else {"n": 0}
+            s["subsets"][name]["accepted"] = int(accepted[ix].sum())
     s["model"] = model
     s["data"] = root
     s["list"] = list_path

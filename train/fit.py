@@ -198,6 +198,31 @@ def heat_target_loss(heat: torch.Tensor, y: torch.Tensor, sigma_cells: float = 1
     return -(t * logp).sum(-1).mean()
 
 
+# Weight of the flat-heatmap term on frames without a tea bag.
+EMPTY_WEIGHT = 0.01
+
+
+def keypoint_loss(pred, heat, y, cfg) -> tuple[torch.Tensor, torch.Tensor]:
+    """(loss, L1 on the frames with a tea bag). Frames without one (all-NaN
+    labels) pull each heatmap towards uniform: cross-entropy of its softmax
+    to the flat distribution, minimal for a flat map, whose spread makes the
+    exported `scores` ~0, so the detector answers "not found" there instead
+    of locking onto a look-alike."""
+    bag = torch.isfinite(y).all(1)
+    zero = pred.sum() * 0.0
+    if bag.any():
+        l1 = F.l1_loss(pred[bag], y[bag])
+        loss = l1 + cfg["heat_weight"] * heat_target_loss(heat[bag], y[bag]) if cfg["heat_weight"] > 0 else l1
+    else:
+        l1 = loss = zero
+    if (~bag).any():
+        h = heat[~bag]
+        n, k = h.shape[:2]
+        flat = -F.log_softmax(h.reshape(n, k, -1).float(), -1).mean(-1).mean()
+        loss = loss + EMPTY_WEIGHT * flat
+    return loss, l1
+
+
 def predict_rt(net, imgs: np.ndarray, idx=None, batch=64, arch: str = "rt") -> np.ndarray:
     scale, mean, std = models.PREPROCESS[arch]
     idx = np.arange(len(imgs)) if idx is None else idx
@@ -268,21 +293,22 @@ def fit_rt(args, cfg, ds: data.Dataset, out: str, imgs: np.ndarray | None = None
             for gr in opt.param_groups:
                 gr["lr"] = lr_now
             pred, heat, _ = net.forward_all(x)
-            l1 = F.l1_loss(pred, y)
-            loss = l1 + cfg["heat_weight"] * heat_target_loss(heat, y) if cfg["heat_weight"] > 0 else l1
+            loss, l1 = keypoint_loss(pred, heat, y, cfg)
             opt.zero_grad()
             loss.backward()
             opt.step()
-            tl += l1.item() * len(ix)
-            tn += len(ix)
+            nb = int(torch.isfinite(y).all(1).sum())
+            tl += l1.item() * nb
+            tn += nb
             step += 1
             if step % 50 == 0:
                 log(f"epoch {epoch} step {step}/{total} train L1 {tl / tn:.5f} lr {lr_now:.2e} ({(time.time() - t0) / (step - step0):.2f} s/step)")
             if args.checkpoint_steps and step % args.checkpoint_steps == 0:
                 save_last(out, arch, cfg, net, opt, rng, step, epoch, curves, best)
-        pv = predict_rt(net, imgs, val_idx, arch=arch)
-        vs = metrics.summary(pv, ds.labels[val_idx]) if len(val_idx) else None
-        vl = float(np.abs(pv - ds.labels[val_idx]).mean()) if len(val_idx) else float("nan")
+        vb = val_idx[data.has_bag(ds.labels[val_idx])]
+        pv = predict_rt(net, imgs, vb, arch=arch)
+        vs = metrics.summary(pv, ds.labels[vb]) if len(vb) else None
+        vl = float(np.abs(pv - ds.labels[vb]).mean()) if len(vb) else float("nan")
         curves.append([epoch, step, tl / max(tn, 1), vl, sched(step)])
         write_curves(out, curves)
         if not (vl >= best):  # also true for NaN-free first epoch
@@ -293,8 +319,9 @@ def fit_rt(args, cfg, ds: data.Dataset, out: str, imgs: np.ndarray | None = None
             log(f"epoch {epoch} val {metrics.format_summary(vs)}")
     ck = torch.load(os.path.join(out, "best.pt"), map_location="cpu", weights_only=False)
     net.load_state_dict(ck["model"])
-    pv = predict_rt(net, imgs, val_idx, arch=arch)
-    val = metrics.summary(pv, ds.labels[val_idx]) if len(val_idx) else None
+    vb = val_idx[data.has_bag(ds.labels[val_idx])]
+    pv = predict_rt(net, imgs, vb, arch=arch)
+    val = metrics.summary(pv, ds.labels[vb]) if len(vb) else None
     res = finish(out, arch, curves, val)
     res["train_seconds"] = time.time() - t0
     return res

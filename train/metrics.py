@@ -68,6 +68,18 @@ def summary(pred, true) -> dict:
 
 
 def format_summary(s: dict) -> str:
+    if not s.get("n"):
+        out = "n=0 (no frame with a tea bag)"
+    else:
+        out = _format_errors(s)
+    if s.get("empty_frames"):
+        out += f"; empty frames {s['empty_frames']}, false positives {s['false_positives']} ({100.0 * s['false_positives'] / s['empty_frames']:.1f} %)"
+    if "accepted" in s:
+        out += f"; accepted {s['accepted']}"
+    return out
+
+
+def _format_errors(s: dict) -> str:
     mae = " ".join(f"{c}={v:.5f}" for c, v in zip(CORNERS, s["mae"]))
     px = " ".join(f"{c}={v:.2f}" for c, v in zip(CORNERS, s["px"]))
     out = f"n={s['n']} per-corner MAE (relative) {mae} max={s['max_mae']:.5f}; mean error (px) {px}"

@@ -45,3 +45,45 @@ class OrderSwaps(unittest.TestCase):
 
 if __name__ == "__main__":
     unittest.main()
+
+
+class EmptyFrames(unittest.TestCase):
+    """Frames without a tea bag: all-NaN labels are read, skipped by the
+    error summary, and trained towards flat heatmaps."""
+
+    def test_nan_labels_are_empty_frames_and_partial_nan_is_an_error(self):
+        import os
+        import tempfile
+
+        from train import data
+
+        with tempfile.TemporaryDirectory() as d:
+            with open(os.path.join(d, "labels.csv"), "w") as f:
+                f.write("file,x1,y1,x2,y2,x3,y3,x4,y4\n")
+                f.write("a.png," + ",".join(["0.5"] * 8) + "\n")
+                f.write("b.png," + ",".join(["nan"] * 8) + "\n")
+            lab = data.read_labels(d)
+            self.assertEqual(list(data.has_bag(np.stack([lab["a.png"], lab["b.png"]]))), [True, False])
+            with open(os.path.join(d, "labels.csv"), "a") as f:
+                f.write("c.png," + ",".join(["nan"] + ["0.5"] * 7) + "\n")
+            with self.assertRaisesRegex(data.DatasetError, r"labels.csv:4: non-finite"):
+                data.read_labels(d)
+
+    def test_empty_frames_pull_heatmaps_flat(self):
+        import torch
+
+        from train import fit
+
+        y = torch.full((2, 8), float("nan"))
+        y[0] = torch.tensor([0.3, 0.3, 0.7, 0.3, 0.7, 0.7, 0.3, 0.7])
+        heat = torch.zeros(2, 4, 9, 16, requires_grad=True)
+        with torch.no_grad():
+            heat[1, :, 4, 8] = 5.0  # a confident peak on the empty frame
+        pred = torch.full((2, 8), 0.5, requires_grad=True)
+        loss, l1 = fit.keypoint_loss(pred, heat, y, {"heat_weight": 1e-3})
+        self.assertTrue(torch.isfinite(loss))
+        self.assertAlmostEqual(float(l1), float((pred[0] - y[0]).abs().mean()), places=6)
+        loss.backward()
+        # The empty frame's peak is pushed down, its other cells up.
+        self.assertGreater(float(heat.grad[1, 0, 4, 8]), 0.0)
+        self.assertLess(float(heat.grad[1, 0, 0, 0]), 0.0)
