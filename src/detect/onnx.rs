@@ -103,6 +103,83 @@ fn load_error(model: &Path, reason: impl std::fmt::Display) -> DetectError {
     }
 }
 
+/// A session on the CUDA execution provider when asked for and available
+/// (else on the CPU, with a warning), and whether CUDA it is.
+fn open_session(
+    rt: &runtime::Runtime,
+    cfg: &OnnxConfig,
+    model: &Path,
+) -> Result<(Session, bool), DetectError> {
+    Ok(if cfg.use_cuda {
+        match builder(rt, cfg.threads, true).and_then(|mut b| commit(&mut b, model)) {
+            Ok(s) => {
+                tracing::info!(model = %model.display(), "ONNX detector on the CUDA execution provider");
+                (s, true)
+            }
+            Err(e) => {
+                tracing::warn!(model = %model.display(), error = %e, "CUDA execution provider unavailable; running on the CPU");
+                (
+                    commit(
+                        &mut builder(rt, cfg.threads, false).map_err(|e| load_error(model, e))?,
+                        model,
+                    )
+                    .map_err(|e| load_error(model, e))?,
+                    false,
+                )
+            }
+        }
+    } else {
+        let mut b = builder(rt, cfg.threads, false).map_err(|e| load_error(model, e))?;
+        (
+            commit(&mut b, model).map_err(|e| load_error(model, e))?,
+            false,
+        )
+    })
+}
+
+/// The model's contract (DESIGN.md "ONNX keypoint model"), checked against
+/// its inputs, outputs and `ibvsd.*` metadata; unknown `ibvsd.*` keys and
+/// defaulted ones are logged.
+fn read_contract(session: &Session, model: &Path) -> Result<Contract, DetectError> {
+    let meta = session
+        .metadata()
+        .map_err(|e| load_error(model, format!("cannot read metadata: {e}")))?;
+    let get = |k: &str| meta.custom(k);
+    let contract =
+        contract::check(session.inputs(), session.outputs(), &get).map_err(|reason| {
+            load_error(
+                model,
+                format!("does not fit the ibvsd model contract: {reason}"),
+            )
+        })?;
+    if let Ok(keys) = meta.custom_keys() {
+        for k in keys.iter().filter(|k| k.starts_with("ibvsd.")) {
+            if ![
+                "ibvsd.layout",
+                "ibvsd.scale",
+                "ibvsd.mean",
+                "ibvsd.std",
+                "ibvsd.corner_order",
+            ]
+            .contains(&k.as_str())
+            {
+                tracing::warn!(model = %model.display(), key = %k, "unknown ibvsd metadata key ignored");
+            }
+        }
+    }
+    drop(meta);
+    if !contract.defaulted.is_empty() {
+        tracing::info!(
+            model = %model.display(),
+            defaulted = ?contract.defaulted,
+            preprocess = ?contract.preprocess,
+            layout = ?contract.layout,
+            "model metadata incomplete; defaults used"
+        );
+    }
+    Ok(contract)
+}
+
 impl OnnxDetector {
     /// Loads the runtime (once per process), the model, checks the
     /// contract and preallocates every buffer.
@@ -113,70 +190,8 @@ impl OnnxDetector {
         }
         let rt = runtime::runtime(cfg.library.as_deref()).map_err(|e| load_error(&model, e))?;
 
-        let (session, cuda) = if cfg.use_cuda {
-            match builder(rt, cfg.threads, true).and_then(|mut b| commit(&mut b, &model)) {
-                Ok(s) => {
-                    tracing::info!(model = %model.display(), "ONNX detector on the CUDA execution provider");
-                    (s, true)
-                }
-                Err(e) => {
-                    tracing::warn!(model = %model.display(), error = %e, "CUDA execution provider unavailable; running on the CPU");
-                    (
-                        commit(
-                            &mut builder(rt, cfg.threads, false)
-                                .map_err(|e| load_error(&model, e))?,
-                            &model,
-                        )
-                        .map_err(|e| load_error(&model, e))?,
-                        false,
-                    )
-                }
-            }
-        } else {
-            let mut b = builder(rt, cfg.threads, false).map_err(|e| load_error(&model, e))?;
-            (
-                commit(&mut b, &model).map_err(|e| load_error(&model, e))?,
-                false,
-            )
-        };
-
-        let meta = session
-            .metadata()
-            .map_err(|e| load_error(&model, format!("cannot read metadata: {e}")))?;
-        let get = |k: &str| meta.custom(k);
-        let contract =
-            contract::check(session.inputs(), session.outputs(), &get).map_err(|reason| {
-                load_error(
-                    &model,
-                    format!("does not fit the ibvsd model contract: {reason}"),
-                )
-            })?;
-        if let Ok(keys) = meta.custom_keys() {
-            for k in keys.iter().filter(|k| k.starts_with("ibvsd.")) {
-                if ![
-                    "ibvsd.layout",
-                    "ibvsd.scale",
-                    "ibvsd.mean",
-                    "ibvsd.std",
-                    "ibvsd.corner_order",
-                ]
-                .contains(&k.as_str())
-                {
-                    tracing::warn!(model = %model.display(), key = %k, "unknown ibvsd metadata key ignored");
-                }
-            }
-        }
-        drop(meta);
-        if !contract.defaulted.is_empty() {
-            tracing::info!(
-                model = %model.display(),
-                defaulted = ?contract.defaulted,
-                preprocess = ?contract.preprocess,
-                layout = ?contract.layout,
-                "model metadata incomplete; defaults used"
-            );
-        }
-
+        let (session, cuda) = open_session(rt, cfg, &model)?;
+        let contract = read_contract(&session, &model)?;
         let (h, w) = (contract.height, contract.width);
         let in_shape: Vec<i64> = match contract.layout {
             Layout::Nchw => vec![1, 3, h as i64, w as i64],

@@ -105,12 +105,42 @@ pub fn check(
     outputs: &[Outlet],
     meta: &dyn MetadataSource,
 ) -> Result<Contract, String> {
-    let names = |o: &[Outlet]| {
-        o.iter()
-            .map(|x| x.name().to_string())
-            .collect::<Vec<_>>()
-            .join(", ")
+    let dims = input_dims(inputs)?;
+    let mut defaulted = Vec::new();
+    let (layout, h, w) = input_layout(&dims, meta, &mut defaulted)?;
+    let corners = outputs
+        .iter()
+        .find(|o| o.name() == CORNERS)
+        .ok_or_else(|| format!("no output `{CORNERS}` (outputs: {})", names(outputs)))?;
+    check_output(corners, CORNERS, 8)?;
+    let has_scores = match outputs.iter().find(|o| o.name() == SCORES) {
+        Some(s) => {
+            check_output(s, SCORES, 4)?;
+            true
+        }
+        None => false,
     };
+    let preprocess = preprocess_meta(meta, &mut defaulted)?;
+    Ok(Contract {
+        layout,
+        height: h,
+        width: w,
+        preprocess,
+        has_scores,
+        defaulted,
+    })
+}
+
+/// The outlets' names, comma-separated (for error messages).
+fn names(o: &[Outlet]) -> String {
+    o.iter()
+        .map(|x| x.name().to_string())
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// The dims of the one input `image`: rank 4, batch 1 (or dynamic).
+fn input_dims(inputs: &[Outlet]) -> Result<Vec<i64>, String> {
     let input = match inputs {
         [one] if one.name() == INPUT => one,
         [one] => {
@@ -140,7 +170,17 @@ pub fn check(
             dims[0]
         ));
     }
+    Ok(dims)
+}
 
+/// The input's layout (`ibvsd.layout`, or guessed from where the 3 RGB
+/// channels are, which is then listed in `defaulted`) and its fixed
+/// height and width.
+fn input_layout(
+    dims: &[i64],
+    meta: &dyn MetadataSource,
+    defaulted: &mut Vec<&'static str>,
+) -> Result<(Layout, usize, usize), String> {
     let meta_layout = match meta.get("ibvsd.layout") {
         None => None,
         Some(v) => match v.trim().to_ascii_uppercase().as_str() {
@@ -153,7 +193,6 @@ pub fn check(
             }
         },
     };
-    let mut defaulted = Vec::new();
     let layout = match meta_layout {
         Some(l) => l,
         None => {
@@ -183,20 +222,15 @@ pub fn check(
             "input `{INPUT}` has shape {dims:?}: height and width must be fixed (export with a static size)"
         ));
     }
+    Ok((layout, h as usize, w as usize))
+}
 
-    let corners = outputs
-        .iter()
-        .find(|o| o.name() == CORNERS)
-        .ok_or_else(|| format!("no output `{CORNERS}` (outputs: {})", names(outputs)))?;
-    check_output(corners, CORNERS, 8)?;
-    let has_scores = match outputs.iter().find(|o| o.name() == SCORES) {
-        Some(s) => {
-            check_output(s, SCORES, 4)?;
-            true
-        }
-        None => false,
-    };
-
+/// The preprocessing and corner order of the `ibvsd.*` metadata; each key
+/// that is absent keeps its default and is listed in `defaulted`.
+fn preprocess_meta(
+    meta: &dyn MetadataSource,
+    defaulted: &mut Vec<&'static str>,
+) -> Result<Preprocess, String> {
     let mut preprocess = Preprocess::default();
     match meta.get("ibvsd.scale") {
         Some(v) => {
@@ -239,15 +273,7 @@ pub fn check(
         }
         None => defaulted.push("ibvsd.corner_order"),
     }
-
-    Ok(Contract {
-        layout,
-        height: h as usize,
-        width: w as usize,
-        preprocess,
-        has_scores,
-        defaulted,
-    })
+    Ok(preprocess)
 }
 
 /// The dims of a float32 tensor outlet, or what is wrong with it.
