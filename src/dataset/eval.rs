@@ -2,7 +2,9 @@
 //! folder (optionally one split list) or the frozen seeded test set — with
 //! the paper's metric (Fig. 7: mean absolute error of each keypoint
 //! coordinate in relative units), the same in pixels, the failures (target
-//! not found or detector error) and the median latency.
+//! not found or detector error) and the median latency. Frames with no tea
+//! bag in view (test set v2's `empty` subset) count apart: a detection
+//! there is a false positive.
 //!
 //! Test-set images are rendered first (in parallel) and detected after, one
 //! at a time on the calling thread, so the latency is the detector's alone
@@ -25,6 +27,8 @@ use ibvs_sim::render::testset::{self, TestImage};
 
 /// The frozen test set v1, embedded so `--testset v1` works from any folder.
 pub const TESTSET_V1_JSON: &str = include_str!("../../sim/testsets/v1.json");
+/// The frozen test set v2 (held-out appearance families, renderer v4).
+pub const TESTSET_V2_JSON: &str = include_str!("../../sim/testsets/v2.json");
 
 /// What to evaluate on.
 #[derive(Debug, Clone, PartialEq)]
@@ -47,8 +51,13 @@ pub enum EvalSource {
 
 /// The embedded test set v1.
 pub fn testset_v1() -> Result<Vec<TestImage>, DatasetError> {
-    let path = PathBuf::from("<embedded sim/testsets/v1.json>");
-    let spec: testset::TestSetSpec = serde_json::from_str(TESTSET_V1_JSON)
+    embedded("v1", TESTSET_V1_JSON)
+}
+
+/// An embedded test set.
+fn embedded(name: &str, json: &str) -> Result<Vec<TestImage>, DatasetError> {
+    let path = PathBuf::from(format!("<embedded sim/testsets/{name}.json>"));
+    let spec: testset::TestSetSpec = serde_json::from_str(json)
         .map_err(|e| DatasetError::parse(&path, e.line(), e.to_string()))?;
     let mut images = spec.images;
     for t in &mut images {
@@ -58,12 +67,12 @@ pub fn testset_v1() -> Result<Vec<TestImage>, DatasetError> {
     Ok(images)
 }
 
-/// `v1` (embedded) or a test-set JSON file.
+/// `v1`, `v2` (embedded) or a test-set JSON file.
 pub fn load_testset(name: &str) -> Result<Vec<TestImage>, DatasetError> {
-    if name == "v1" {
-        testset_v1()
-    } else {
-        Ok(testset::load(Path::new(name))?)
+    match name {
+        "v1" => testset_v1(),
+        "v2" => embedded("v2", TESTSET_V2_JSON),
+        _ => Ok(testset::load(Path::new(name))?),
     }
 }
 
@@ -78,6 +87,19 @@ pub struct SubsetReport {
     pub errors: usize,
     /// Corner errors of the detected images.
     pub error: Option<ErrorStats>,
+    /// Frames with no tea bag in view (included in `images`).
+    pub empty_frames: usize,
+    /// Empty frames on which the detector reported a tea bag.
+    pub false_positives: usize,
+}
+
+impl SubsetReport {
+    /// Frames with a tea bag that the detector found (ok, no error), over
+    /// all frames with a tea bag; `None` without such frames.
+    pub fn success_rate(&self) -> Option<f64> {
+        let bag = self.images - self.empty_frames;
+        (bag > 0).then(|| (bag - self.not_found - self.errors) as f64 / bag as f64)
+    }
 }
 
 /// The evaluation result.
@@ -107,7 +129,8 @@ struct Item {
     subset: Option<String>,
     /// Where the pixels come from.
     image: Pixels,
-    truth: [[f64; 2]; 4],
+    /// The corners; `None`: no tea bag in view.
+    truth: Option<[[f64; 2]; 4]>,
 }
 
 /// An image file (read when its turn comes, so a large dataset is never
@@ -145,6 +168,8 @@ struct Acc {
     not_found: usize,
     errors: usize,
     err: ErrorAccumulator,
+    empty_frames: usize,
+    false_positives: usize,
 }
 
 impl Acc {
@@ -154,6 +179,8 @@ impl Acc {
             not_found: self.not_found,
             errors: self.errors,
             error: self.err.stats(),
+            empty_frames: self.empty_frames,
+            false_positives: self.false_positives,
         }
     }
 }
@@ -206,7 +233,7 @@ fn dataset_items(dir: &Path, list: Option<&Path>, limit: usize) -> Result<Vec<It
             id: r.file.clone(),
             subset: condition.get(&r.file).cloned(),
             image: Pixels::File(dir.join(&r.file), size),
-            truth: r.corners,
+            truth: Some(r.corners),
         })
         .collect())
 }
@@ -245,7 +272,7 @@ fn testset_items(images: &[TestImage], per_subset: usize, threads: usize) -> Vec
                         id: t.id.clone(),
                         subset: Some(t.subset.clone()),
                         image: Pixels::Rendered(image),
-                        truth,
+                        truth: (!t.is_empty()).then_some(truth),
                     });
                 }
             });
@@ -322,13 +349,23 @@ pub fn eval(
         }
         for a in accs {
             a.images += 1;
-            match (&outcome, &fail) {
-                (Some(p), _) => a.err.add(p, &item.truth, w, h),
-                (None, Some((true, _))) => a.errors += 1,
+            match (&item.truth, &outcome, &fail) {
+                (Some(t), Some(p), _) => a.err.add(p, t, w, h),
+                (None, Some(_), _) => {
+                    a.empty_frames += 1;
+                    a.false_positives += 1;
+                }
+                (None, None, _) => a.empty_frames += 1,
+                (_, None, Some((true, _))) => a.errors += 1,
                 _ => a.not_found += 1,
             }
         }
-        if let Some((_, why)) = fail
+        let why = match (&item.truth, &outcome, fail) {
+            (None, Some(_), _) => Some("false positive: no tea bag in view".to_owned()),
+            (None, None, Some((false, _))) => None,
+            (_, _, f) => f.map(|(_, why)| why),
+        };
+        if let Some(why) = why
             && failure_examples.len() < 20
         {
             failure_examples.push((item.id, why));
@@ -373,17 +410,27 @@ impl EvalReport {
             self.latency_ms_median,
             self.latency_ms_p90
         );
+        if t.empty_frames > 0 {
+            s.push_str(&format!(
+                "frames without a tea bag: {}, false positives {} ({:.1} %); frames with one found: {:.1} %\n",
+                t.empty_frames,
+                t.false_positives,
+                100.0 * t.false_positives as f64 / t.empty_frames as f64,
+                100.0 * t.success_rate().unwrap_or(f64::NAN)
+            ));
+        }
         match &t.error {
             Some(e) => s.push_str(&e.table()),
             None => s.push_str("no image detected: no error statistics\n"),
         }
         if !self.subsets.is_empty() {
             s.push_str(&format!(
-                "{:<14} {:>6} {:>6} {:>6} {:>10} {:>11} {:>10} {:>9}\n",
+                "{:<14} {:>6} {:>6} {:>6} {:>6} {:>10} {:>11} {:>10} {:>9}\n",
                 "subset",
                 "images",
                 "fail",
                 "errors",
+                "FP",
                 "mean (px)",
                 "maxMAE (px)",
                 "max (px)",
@@ -397,8 +444,8 @@ impl EvalReport {
                         (e.mean_px, e.max_mae_px, e.max_px, 100.0 * e.within_1px)
                     });
                 s.push_str(&format!(
-                    "{:<14} {:>6} {:>6} {:>6} {:>10.3} {:>11.3} {:>10.3} {:>9.1}\n",
-                    name, r.images, r.not_found, r.errors, mean, mmae, max, w1
+                    "{:<14} {:>6} {:>6} {:>6} {:>6} {:>10.3} {:>11.3} {:>10.3} {:>9.1}\n",
+                    name, r.images, r.not_found, r.errors, r.false_positives, mean, mmae, max, w1
                 ));
             }
         }

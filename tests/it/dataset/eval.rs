@@ -187,3 +187,62 @@ fn cli_table_json_and_bad_input() {
         let _ = std::fs::remove_dir_all(x);
     }
 }
+
+/// Says "found" (a fixed quad) or "not found" on every frame.
+struct Always(bool);
+
+impl ibvsd::detect::KeypointDetector for Always {
+    fn detect(
+        &mut self,
+        _: &ibvsd::camera::Frame,
+    ) -> Result<Option<ibvsd::detect::Detection>, ibvsd::detect::DetectError> {
+        Ok(self.0.then_some(ibvsd::detect::Detection {
+            corners: [[100.0, 50.0], [220.0, 50.0], [220.0, 130.0], [100.0, 130.0]],
+            scores: [1.0; 4],
+        }))
+    }
+    fn name(&self) -> &str {
+        "always"
+    }
+}
+
+#[test]
+fn frames_without_a_tea_bag_count_false_positives() {
+    use ibvsd::dataset::eval::load_testset;
+    // Two frames of each v2 subset: 8 with a tea bag, 2 without.
+    let images = load_testset("v2").unwrap();
+    let source = EvalSource::TestSet {
+        name: "v2".into(),
+        images,
+    };
+    let yes = eval(&mut Always(true), &source, 2, 2).unwrap();
+    eprintln!("{}", yes.table());
+    assert_eq!((yes.total.images, yes.total.empty_frames), (10, 2));
+    assert_eq!(yes.total.false_positives, 2);
+    assert_eq!(yes.total.success_rate(), Some(1.0));
+    assert_eq!(
+        yes.total.error.as_ref().unwrap().n,
+        8,
+        "errors over the bag frames only"
+    );
+    assert_eq!(yes.subsets["empty"].false_positives, 2);
+    assert!(
+        yes.table().contains("false positives 2 (100.0 %)"),
+        "{}",
+        yes.table()
+    );
+    assert!(
+        yes.failure_examples
+            .iter()
+            .any(|(_, why)| why.contains("false positive"))
+    );
+    let no = eval(&mut Always(false), &source, 2, 2).unwrap();
+    assert_eq!((no.total.false_positives, no.total.not_found), (0, 8));
+    assert_eq!(no.total.success_rate(), Some(0.0));
+    // A correct "not found" on an empty frame is no failure.
+    assert!(
+        no.failure_examples
+            .iter()
+            .all(|(id, _)| !id.starts_with("empty"))
+    );
+}
