@@ -163,6 +163,10 @@ impl Config {
             Some(seed) => SceneParams::random(seed, &Ranges::default()),
             None => SceneParams::default_scene(),
         };
+        if let Some(split) = self.sim.look {
+            let ranges = ibvs_sim::render::LookRanges::default();
+            scene.apply_look(self.sim.look_seed, split, &ranges);
+        }
         if let Some(bag) = scene.bag_mut() {
             bag.center = [self.sim.tea_bag_centre[0], self.sim.tea_bag_centre[1]];
             bag.length = self.sim.tea_bag_size[0];

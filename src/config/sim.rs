@@ -64,6 +64,17 @@ pub struct SimConfig {
     /// seconds after the daemon started (the soak test's random faults).
     /// Absent (default): no faults.
     pub fault_plan: Option<std::path::PathBuf>,
+    /// A renderer-v4 look for the tea bag scene
+    /// (`ibvs_sim::render::look`): the appearance families it is drawn
+    /// from — "train", or a held-out one: "held-out-paper" (kraft),
+    /// "held-out-table" (check cloth), "held-out-font" (serif print),
+    /// "held-out-all". The bag keeps `tea_bag_size`, `tea_bag_centre` and
+    /// `tea_bag_yaw`; its paper, print, 3-D shape, the table, the
+    /// look-alike distractors and the light change. Absent (default): the
+    /// paper's scene.
+    pub look: Option<ibvs_sim::render::Split>,
+    /// Seed of the look's draw (with `look`). Default 0.
+    pub look_seed: u64,
 }
 
 impl Default for SimConfig {
@@ -80,6 +91,8 @@ impl Default for SimConfig {
             seed: 0,
             arm_service: ibvs_sim::arm_service::DEFAULT_SERVICE.to_owned(),
             fault_plan: None,
+            look: None,
+            look_seed: 0,
         }
     }
 }
@@ -109,6 +122,7 @@ impl SimConfig {
         super::ibvs::check_within_limits("sim.q0", &self.q0, limits)?;
         in_range("sim.render_every", self.render_every, 1, 100_000)?;
         in_range("sim.seed", self.seed, 0, i64::MAX as u64)?;
+        in_range("sim.look_seed", self.look_seed, 0, i64::MAX as u64)?;
         if self.arm_service.is_empty() {
             return Err(super::error::Invalid::new(
                 "sim.arm_service",

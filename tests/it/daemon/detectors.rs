@@ -7,6 +7,7 @@
 //! A frame every 10th cycle (20 Hz) with feature propagation between, so a
 //! debug build stays within a minute.
 
+use ibvs_sim::render::Split;
 use ibvsd::config::{Config, DetectorKind, SimTarget};
 use ibvsd::control::sink::SharedVecSink;
 use ibvsd::daemon::{Daemon, RunOptions};
@@ -26,6 +27,13 @@ fn paper_config(kind: DetectorKind) -> Config {
 /// Run the paper's 1500 iterations; returns (true error at the start, at
 /// the end, the loop's final ‖e‖) and checks the run stayed healthy.
 fn run(cfg: &Config) -> (f64, f64, f64) {
+    run_checked(cfg, true)
+}
+
+/// [`run`]; with `strict`, every cycle must be servoing or converged with
+/// no detector fault (a look scene may hold for a frame the detector
+/// rejects: only where it ends counts there).
+fn run_checked(cfg: &Config, strict: bool) -> (f64, f64, f64) {
     let sink = SharedVecSink::new();
     let opts = RunOptions {
         sim: true,
@@ -40,7 +48,7 @@ fn run(cfg: &Config) -> (f64, f64, f64) {
     let e_true = d.true_error_px().expect("target in view at the end");
     let states = sink.states();
     assert_eq!(states.len(), ITERATIONS);
-    for s in &states {
+    for s in states.iter().filter(|_| strict) {
         assert!(
             matches!(s.mode(), Mode::Servoing | Mode::Converged),
             "cycle {}: mode {:?}, faults {:#x}",
@@ -74,18 +82,13 @@ fn apriltag_detector_servoes_to_the_goal_on_the_four_tag_scene() {
     assert!(e < 1.5, "final true error {e} px");
 }
 
-/// Bar on the final true error for the learned detector: 0.75 px per
-/// corner (RMS) at the network's 320×180 input, i.e. 3 px per corner at the
-/// loop's 1280×720, as the 8-coordinate norm the probe reports (×2).
-///
-/// Why not the classical detectors' 1.5: those measure corners sub-pixel in
-/// the full 1280×720 frame, so 1.5 (0.75 px per corner at 720p) is their
-/// accuracy. The CNN sees the frame downscaled 4× and its error on clean
-/// frames of the frozen test set is ~0.6–0.8 px per corner *at its input*
-/// (models/MODEL_CARD.md); where the loop settles is that error at one
-/// particular view, so a bar of 0.19 px at the input would judge luck at
-/// that view, not convergence.
-const ONNX_BAR_PX: f64 = 2.0 * 0.75 * (1280.0 / 320.0);
+/// Bar on the final true error for the shipped learned detector on the
+/// paper's scene: the model card's claim (0.509 px, the 8-coordinate norm
+/// at 1280×720) plus a margin of 0.5 px for the build and platform (ONNX
+/// Runtime's threads may sum in another order; the loop then settles at a
+/// slightly different view). The previous bar, 6 px, was twelve times the
+/// claim and could not have caught a model that lost its sub-pixel corners.
+const ONNX_BAR_PX: f64 = 1.0;
 
 #[test]
 fn shipped_onnx_model_servoes_to_the_goal() {
@@ -137,4 +140,56 @@ fn a_missing_v4l2_device_is_an_error_naming_it() {
     };
     let err = Daemon::build(&cfg, &opts, None).unwrap_err().to_string();
     assert!(err.contains("/dev/video-ibvsd-missing"), "{err}");
+}
+
+/// The looks of the closed-loop check: renderer v4 scenes drawn from the
+/// held-out appearance families (`[sim] look`, `look_seed`), never seen
+/// in training.
+const HELD_OUT_LOOKS: [(Split, u64); 5] = [
+    (Split::HeldOutPaper, 1),
+    (Split::HeldOutTable, 2),
+    (Split::HeldOutFont, 3),
+    (Split::HeldOutAll, 4),
+    (Split::HeldOutAll, 5),
+];
+
+/// Issue 14's closed-loop floors for the learned detector on held-out
+/// looks: the median final true error ≤ 1 px and every run ≤ 2 px (the
+/// 8-coordinate norm at 1280×720, as `true_error_px`).
+const LOOK_MEDIAN_BAR_PX: f64 = 1.0;
+const LOOK_MAX_BAR_PX: f64 = 2.0;
+
+#[test]
+#[ignore = "issue 14 floor not met: the shipped (renderer-v3) model finds the bag in 1 of these 5 \
+            held-out looks (0.80 px there, 87.6 px = never moved in the others; models/MODEL_CARD.md)"]
+fn shipped_onnx_model_servoes_in_held_out_looks() {
+    let mut finals = Vec::new();
+    for (split, seed) in HELD_OUT_LOOKS {
+        let mut cfg = paper_config(DetectorKind::Onnx);
+        cfg.detector.model =
+            Some(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models/keypoints-rt.onnx"));
+        cfg.sim.look = Some(split);
+        cfg.sim.look_seed = seed;
+        // A frame every 20th cycle (10 Hz): the relief's scalar render keeps
+        // five debug runs near a minute.
+        cfg.sim.render_every = 20;
+        let (e0, e, loop_e) = run_checked(&cfg, false);
+        println!(
+            "onnx, look {} seed {seed}: true error {e0:.2} px → {e:.3} px (loop's ‖e‖ {loop_e:.3} px)",
+            split.name()
+        );
+        assert!(e0 > 50.0, "starts far from the goal: {e0}");
+        finals.push(e);
+    }
+    finals.sort_by(f64::total_cmp);
+    let median = finals[finals.len() / 2];
+    println!("final true errors {finals:.3?} px, median {median:.3} px");
+    assert!(
+        median <= LOOK_MEDIAN_BAR_PX,
+        "median {median} px (bar {LOOK_MEDIAN_BAR_PX})"
+    );
+    assert!(
+        finals.iter().all(|e| *e <= LOOK_MAX_BAR_PX),
+        "{finals:?} (bar {LOOK_MAX_BAR_PX} px each)"
+    );
 }
