@@ -8,6 +8,11 @@
 //! four network passes per inference) on a 320x180 frame, the number the
 //! keypoint issue's speed floor (>= 200 inferences/s) is about.
 //!
+//! `IBVSD_BENCH_ONNX=NAME=FILE[,NAME=FILE…]` adds models that are not in
+//! the repository (the paper's VGG-19-avg export is 81 MB), so the speed
+//! ratio of issue 14 (whole shipped graph ≥ 20× VGG-19-avg, 2 threads) is
+//! measured in one command by the same runtime and detector code.
+//!
 //! Needs the onnxruntime wheel (scripts/setup); ORT_DYLIB_PATH overrides.
 
 use std::hint::black_box;
@@ -50,14 +55,26 @@ fn bench(c: &mut Criterion) {
     let big = frame(1280, 720);
     let mut g = c.benchmark_group("onnx");
     g.throughput(Throughput::Elements(1));
-    for (model, path) in [
+    let mut models: Vec<(String, PathBuf)> = [
         ("kp_valid", "tests/data/models/kp_valid.onnx"),
         ("kp_cnn", "tests/data/models/kp_cnn.onnx"),
         ("keypoints-rt", "models/keypoints-rt.onnx"),
-    ] {
+    ]
+    .into_iter()
+    .map(|(n, p)| (n.to_owned(), root().join(p)))
+    .collect();
+    for item in std::env::var("IBVSD_BENCH_ONNX")
+        .unwrap_or_default()
+        .split(',')
+    {
+        if let Some((n, p)) = item.split_once('=') {
+            models.push((n.to_owned(), PathBuf::from(p)));
+        }
+    }
+    for (model, path) in &models {
         for threads in [1, 2] {
             let mut det = OnnxDetector::load(&OnnxConfig {
-                model: root().join(path),
+                model: path.clone(),
                 library: Some(lib.clone()),
                 threads,
                 use_cuda: false,
