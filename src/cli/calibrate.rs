@@ -79,34 +79,18 @@ impl BoardArgs {
 type Detected = ((u32, u32), Option<Vec<[f64; 2]>>);
 
 fn detect_all(files: &[PathBuf], board: &BoardSpec) -> anyhow::Result<Vec<Detected>> {
-    let threads = std::thread::available_parallelism()
-        .map_or(1, |n| n.get())
-        .min(8);
-    let chunk = files.len().div_ceil(threads).max(1);
-    std::thread::scope(|s| {
-        let handles: Vec<_> = files
-            .chunks(chunk)
-            .map(|part| {
-                s.spawn(move || {
-                    part.iter()
-                        .map(|f| {
-                            let img = load_gray(f)?;
-                            let c = detect_corners(&img, board)?;
-                            Ok(((img.width, img.height), c))
-                        })
-                        .collect::<anyhow::Result<Vec<Detected>>>()
-                })
-            })
-            .collect();
-        let mut out = Vec::with_capacity(files.len());
-        for h in handles {
-            out.extend(
-                h.join()
-                    .map_err(|_| anyhow!("a detection thread panicked"))??,
-            );
-        }
-        Ok(out)
-    })
+    // One per core, at most eight, as the tool has always run it.
+    let threads = ibvsd::parallel::thread_count(0, files.len()).min(8);
+    ibvsd::parallel::map_indexed(
+        files.len(),
+        threads,
+        || Ok(()),
+        |_, i| {
+            let img = load_gray(&files[i])?;
+            let c = detect_corners(&img, board)?;
+            Ok(((img.width, img.height), c))
+        },
+    )
 }
 
 /// Images of a folder, sorted by name.

@@ -21,8 +21,6 @@
 //! keep them in their source's split and fold.
 
 use std::path::Path;
-use std::sync::Mutex;
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 use serde::Serialize;
 
@@ -166,6 +164,180 @@ fn permute_extra(table: &FramesTable, row: &FrameRow, order: [usize; 4]) -> Vec<
     extra
 }
 
+/// The source set as `augment` reads it: labels, the optional meta.json,
+/// and frames.csv (made up when absent) with its `augment` column.
+struct Source {
+    labels: Vec<LabelRow>,
+    meta: Option<format::Meta>,
+    frames: FramesTable,
+    /// The `augment` column of `frames`, added when the source has none.
+    aug_col: usize,
+    /// For each label row, its row in `frames`.
+    frame_of: Vec<usize>,
+}
+
+impl Source {
+    fn read(dir: &Path) -> Result<Self, DatasetError> {
+        format::require_dir(dir)?;
+        let labels = format::read_labels(&dir.join(LABELS_CSV))?;
+        let meta_path = dir.join(META_JSON);
+        let meta = if meta_path.exists() {
+            Some(format::read_meta(&meta_path)?)
+        } else {
+            None
+        };
+        let frames_path = dir.join(FRAMES_CSV);
+        let mut frames = if frames_path.exists() {
+            format::read_frames(&frames_path)?
+        } else {
+            // A labelled set without frames.csv: every image its own group.
+            FramesTable {
+                extra_columns: Vec::new(),
+                rows: labels
+                    .iter()
+                    .enumerate()
+                    .map(|(i, l)| FrameRow {
+                        file: l.file.clone(),
+                        trajectory: i as u64,
+                        q: [0.0; 4],
+                        scene_seed: 0,
+                        source: l.file.clone(),
+                        extra: Vec::new(),
+                    })
+                    .collect(),
+            }
+        };
+        let aug_col = match frames.column("augment") {
+            Some(c) => c,
+            None => {
+                frames.extra_columns.push("augment".into());
+                for r in &mut frames.rows {
+                    r.extra.push("none".into());
+                }
+                frames.extra_columns.len() - 1
+            }
+        };
+        let by_file: std::collections::HashMap<&str, usize> = frames
+            .rows
+            .iter()
+            .enumerate()
+            .map(|(i, r)| (r.file.as_str(), i))
+            .collect();
+        let frame_of: Vec<usize> = labels
+            .iter()
+            .map(|l| {
+                by_file
+                    .get(l.file.as_str())
+                    .copied()
+                    .ok_or_else(|| DatasetError::Inconsistent {
+                        path: frames_path.clone(),
+                        reason: format!("{} is in labels.csv but not in frames.csv", l.file),
+                    })
+            })
+            .collect::<Result<_, _>>()?;
+        Ok(Self {
+            labels,
+            meta,
+            frames,
+            aug_col,
+            frame_of,
+        })
+    }
+
+    /// Source image `i` four times, written to `out`: each copy's label
+    /// row, frame row, and whether the rule reordered its corners.
+    fn augment_one(
+        &self,
+        dir: &Path,
+        out: &Path,
+        i: usize,
+    ) -> Result<Vec<(LabelRow, FrameRow, bool)>, DatasetError> {
+        let l = &self.labels[i];
+        let src_path = dir.join(&l.file);
+        let (w, h, rgb) = format::load_rgb(&src_path)?;
+        if let Some(m) = &self.meta
+            && [w, h] != m.size
+        {
+            return Err(DatasetError::ImageSize {
+                path: src_path,
+                got_w: w,
+                got_h: h,
+                want_w: m.size[0],
+                want_h: m.size[1],
+            });
+        }
+        let fr = &self.frames.rows[self.frame_of[i]];
+        let mut done = Vec::with_capacity(TRANSFORMS.len());
+        for (k, t) in TRANSFORMS.iter().enumerate() {
+            let file = image_name(TRANSFORMS.len() * i + k);
+            let img = t.image(w, h, &rgb);
+            format::save_png(&out.join(&file), w, h, &img)?;
+            let (corners, order) = t.corners(&l.corners, w, h);
+            let mut extra = permute_extra(&self.frames, fr, order);
+            let before = &fr.extra[self.aug_col];
+            extra[self.aug_col] = match (*t, before.as_str()) {
+                (Transform::Identity, _) => before.clone(),
+                (_, "none") => t.name().to_string(),
+                (_, b) => format!("{b}+{}", t.name()),
+            };
+            done.push((
+                LabelRow {
+                    file: file.clone(),
+                    corners,
+                },
+                FrameRow {
+                    file,
+                    trajectory: fr.trajectory,
+                    q: fr.q,
+                    scene_seed: fr.scene_seed,
+                    source: fr.source.clone(),
+                    extra,
+                },
+                order != t.permutation(),
+            ));
+        }
+        Ok(done)
+    }
+}
+
+/// Carry the split lists of `dir` over to `out`: each source's copies
+/// take its place. Returns the lists' file names.
+fn carry_splits(
+    dir: &Path,
+    out: &Path,
+    copies: &std::collections::HashMap<String, Vec<String>>,
+) -> Result<Vec<String>, DatasetError> {
+    let mut lists = Vec::new();
+    let sdir = dir.join(SPLITS_DIR);
+    if !sdir.is_dir() {
+        return Ok(lists);
+    }
+    let odir = out.join(SPLITS_DIR);
+    std::fs::create_dir_all(&odir).map_err(|e| DatasetError::io(&odir, e))?;
+    let mut names: Vec<String> = std::fs::read_dir(&sdir)
+        .map_err(|e| DatasetError::io(&sdir, e))?
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().to_string())
+        .filter(|n| n.ends_with(".txt"))
+        .collect();
+    names.sort();
+    for name in names {
+        let list_path = sdir.join(&name);
+        let files = format::read_list(&list_path)?;
+        let mut mapped = Vec::with_capacity(TRANSFORMS.len() * files.len());
+        for f in &files {
+            let c = copies.get(f).ok_or_else(|| DatasetError::Inconsistent {
+                path: list_path.clone(),
+                reason: format!("{f} is not in labels.csv"),
+            })?;
+            mapped.extend(c.iter().cloned());
+        }
+        format::write_list(&odir.join(&name), &mapped)?;
+        lists.push(name);
+    }
+    Ok(lists)
+}
+
 /// Augment the dataset in `dir` into `out` (which must not hold one).
 /// `threads` 0: one per core. `progress` gets the number of source images
 /// finished.
@@ -175,165 +347,30 @@ pub fn augment(
     threads: usize,
     progress: &(dyn Fn(u64) + Sync),
 ) -> Result<AugmentSummary, DatasetError> {
-    format::require_dir(dir)?;
-    let labels = format::read_labels(&dir.join(LABELS_CSV))?;
-    let meta_path = dir.join(META_JSON);
-    let meta = if meta_path.exists() {
-        Some(format::read_meta(&meta_path)?)
-    } else {
-        None
-    };
-    let frames_path = dir.join(FRAMES_CSV);
-    let mut frames = if frames_path.exists() {
-        format::read_frames(&frames_path)?
-    } else {
-        // A labelled set without frames.csv: every image its own group.
-        FramesTable {
-            extra_columns: Vec::new(),
-            rows: labels
-                .iter()
-                .enumerate()
-                .map(|(i, l)| FrameRow {
-                    file: l.file.clone(),
-                    trajectory: i as u64,
-                    q: [0.0; 4],
-                    scene_seed: 0,
-                    source: l.file.clone(),
-                    extra: Vec::new(),
-                })
-                .collect(),
-        }
-    };
-    let aug_col = match frames.column("augment") {
-        Some(c) => c,
-        None => {
-            frames.extra_columns.push("augment".into());
-            for r in &mut frames.rows {
-                r.extra.push("none".into());
-            }
-            frames.extra_columns.len() - 1
-        }
-    };
-    let by_file: std::collections::HashMap<&str, usize> = frames
-        .rows
-        .iter()
-        .enumerate()
-        .map(|(i, r)| (r.file.as_str(), i))
-        .collect();
-    let frame_of: Vec<usize> = labels
-        .iter()
-        .map(|l| {
-            by_file
-                .get(l.file.as_str())
-                .copied()
-                .ok_or_else(|| DatasetError::Inconsistent {
-                    path: frames_path.clone(),
-                    reason: format!("{} is in labels.csv but not in frames.csv", l.file),
-                })
-        })
-        .collect::<Result<_, _>>()?;
+    let src = Source::read(dir)?;
     format::create_dataset_dir(out)?;
-
-    let n = labels.len();
-    let threads = match threads {
-        0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
-        t => t,
-    }
-    .clamp(1, n.max(1));
-    let next = AtomicUsize::new(0);
-    let failed = AtomicBool::new(false);
-    type Done = Vec<(LabelRow, FrameRow, bool)>;
-    let results: Mutex<Vec<Option<Done>>> = Mutex::new(vec![None; n]);
-    let first_error: Mutex<Option<DatasetError>> = Mutex::new(None);
-    std::thread::scope(|s| {
-        for _ in 0..threads {
-            s.spawn(|| {
-                let run = || -> Result<(), DatasetError> {
-                    loop {
-                        if failed.load(Ordering::Relaxed) {
-                            return Ok(());
-                        }
-                        let i = next.fetch_add(1, Ordering::Relaxed);
-                        if i >= n {
-                            return Ok(());
-                        }
-                        let l = &labels[i];
-                        let src_path = dir.join(&l.file);
-                        let (w, h, rgb) = format::load_rgb(&src_path)?;
-                        if let Some(m) = &meta
-                            && [w, h] != m.size
-                        {
-                            return Err(DatasetError::ImageSize {
-                                path: src_path,
-                                got_w: w,
-                                got_h: h,
-                                want_w: m.size[0],
-                                want_h: m.size[1],
-                            });
-                        }
-                        let fr = &frames.rows[frame_of[i]];
-                        let mut done = Vec::with_capacity(4);
-                        for (k, t) in TRANSFORMS.iter().enumerate() {
-                            let file = image_name(4 * i + k);
-                            let img = t.image(w, h, &rgb);
-                            format::save_png(&out.join(&file), w, h, &img)?;
-                            let (corners, order) = t.corners(&l.corners, w, h);
-                            let mut extra = permute_extra(&frames, fr, order);
-                            let before = &fr.extra[aug_col];
-                            extra[aug_col] = match (*t, before.as_str()) {
-                                (Transform::Identity, _) => before.clone(),
-                                (_, "none") => t.name().to_string(),
-                                (_, b) => format!("{b}+{}", t.name()),
-                            };
-                            done.push((
-                                LabelRow {
-                                    file: file.clone(),
-                                    corners,
-                                },
-                                FrameRow {
-                                    file,
-                                    trajectory: fr.trajectory,
-                                    q: fr.q,
-                                    scene_seed: fr.scene_seed,
-                                    source: fr.source.clone(),
-                                    extra,
-                                },
-                                order != t.permutation(),
-                            ));
-                        }
-                        results.lock().unwrap_or_else(|e| e.into_inner())[i] = Some(done);
-                        progress(1);
-                    }
-                };
-                if let Err(e) = run() {
-                    failed.store(true, Ordering::Relaxed);
-                    first_error
-                        .lock()
-                        .unwrap_or_else(|e| e.into_inner())
-                        .get_or_insert(e);
-                }
-            });
-        }
-    });
-    if let Some(e) = first_error.into_inner().unwrap_or_else(|e| e.into_inner()) {
-        return Err(e);
-    }
-    let mut new_labels = Vec::with_capacity(4 * n);
+    let n = src.labels.len();
+    let results = crate::parallel::map_indexed(
+        n,
+        threads,
+        || Ok::<_, DatasetError>(()),
+        |_, i| {
+            let done = src.augment_one(dir, out, i)?;
+            progress(1);
+            Ok(done)
+        },
+    )?;
+    let mut new_labels = Vec::with_capacity(TRANSFORMS.len() * n);
     let mut new_frames = FramesTable {
-        extra_columns: frames.extra_columns.clone(),
-        rows: Vec::with_capacity(4 * n),
+        extra_columns: src.frames.extra_columns.clone(),
+        rows: Vec::with_capacity(TRANSFORMS.len() * n),
     };
     let mut reordered = 0;
     let mut copies: std::collections::HashMap<String, Vec<String>> = Default::default();
-    for (i, done) in results
-        .into_inner()
-        .unwrap_or_else(|e| e.into_inner())
-        .into_iter()
-        .enumerate()
-    {
-        for (l, f, re) in done.unwrap_or_default() {
+    for (i, done) in results.into_iter().enumerate() {
+        for (l, f, re) in done {
             copies
-                .entry(labels[i].file.clone())
+                .entry(src.labels[i].file.clone())
                 .or_default()
                 .push(l.file.clone());
             reordered += usize::from(re);
@@ -341,37 +378,10 @@ pub fn augment(
             new_frames.rows.push(f);
         }
     }
-    // Carry the split lists over: each source's copies take its place.
-    let mut lists = Vec::new();
-    let sdir = dir.join(SPLITS_DIR);
-    if sdir.is_dir() {
-        let odir = out.join(SPLITS_DIR);
-        std::fs::create_dir_all(&odir).map_err(|e| DatasetError::io(&odir, e))?;
-        let mut names: Vec<String> = std::fs::read_dir(&sdir)
-            .map_err(|e| DatasetError::io(&sdir, e))?
-            .flatten()
-            .map(|e| e.file_name().to_string_lossy().to_string())
-            .filter(|n| n.ends_with(".txt"))
-            .collect();
-        names.sort();
-        for name in names {
-            let list_path = sdir.join(&name);
-            let files = format::read_list(&list_path)?;
-            let mut mapped = Vec::with_capacity(4 * files.len());
-            for f in &files {
-                let c = copies.get(f).ok_or_else(|| DatasetError::Inconsistent {
-                    path: list_path.clone(),
-                    reason: format!("{f} is not in labels.csv"),
-                })?;
-                mapped.extend(c.iter().cloned());
-            }
-            format::write_list(&odir.join(&name), &mapped)?;
-            lists.push(name);
-        }
-    }
+    let lists = carry_splits(dir, out, &copies)?;
     format::write_labels(&out.join(LABELS_CSV), &new_labels)?;
     format::write_frames(&out.join(FRAMES_CSV), &new_frames)?;
-    if let Some(mut m) = meta {
+    if let Some(mut m) = src.meta {
         m.count = new_labels.len();
         m.augmented = Some(serde_json::json!({
             "tool": "ibvsd dataset augment",

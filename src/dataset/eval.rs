@@ -12,8 +12,6 @@
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::sync::Mutex;
-use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
 use serde::Serialize;
@@ -248,41 +246,30 @@ fn testset_items(images: &[TestImage], per_subset: usize, threads: usize) -> Vec
             picked.push(t);
         }
     }
-    let n = picked.len();
-    let out: Mutex<Vec<Option<Item>>> = Mutex::new((0..n).map(|_| None).collect());
-    let next = AtomicUsize::new(0);
-    std::thread::scope(|s| {
-        for _ in 0..threads.clamp(1, n.max(1)) {
-            s.spawn(|| {
-                loop {
-                    let i = next.fetch_add(1, Ordering::Relaxed);
-                    if i >= n {
-                        return;
-                    }
-                    let t = picked[i];
-                    let k = t
-                        .intrinsics
-                        .unwrap_or_else(ibvs_sim::render::Intrinsics::zed_mini_320x180);
-                    let mut rgb = vec![0u8; 3 * k.width as usize * k.height as usize];
-                    let (image, truth) = match testset::render_test_image(t, &mut rgb) {
-                        Ok(gt) => (Ok((k.width, k.height, rgb)), gt.relative(k.width, k.height)),
-                        Err(e) => (Err(e.to_string()), [[f64::NAN; 2]; 4]),
-                    };
-                    out.lock().unwrap_or_else(|e| e.into_inner())[i] = Some(Item {
-                        id: t.id.clone(),
-                        subset: Some(t.subset.clone()),
-                        image: Pixels::Rendered(image),
-                        truth: (!t.is_empty()).then_some(truth),
-                    });
-                }
-            });
-        }
-    });
-    out.into_inner()
-        .unwrap_or_else(|e| e.into_inner())
-        .into_iter()
-        .flatten()
-        .collect()
+    let out: Result<Vec<Item>, std::convert::Infallible> = crate::parallel::map_indexed(
+        picked.len(),
+        threads,
+        || Ok(()),
+        |_, i| {
+            let t = picked[i];
+            let k = t
+                .intrinsics
+                .unwrap_or_else(ibvs_sim::render::Intrinsics::zed_mini_320x180);
+            let mut rgb = vec![0u8; 3 * k.width as usize * k.height as usize];
+            let (image, truth) = match testset::render_test_image(t, &mut rgb) {
+                Ok(gt) => (Ok((k.width, k.height, rgb)), gt.relative(k.width, k.height)),
+                Err(e) => (Err(e.to_string()), [[f64::NAN; 2]; 4]),
+            };
+            Ok(Item {
+                id: t.id.clone(),
+                subset: Some(t.subset.clone()),
+                image: Pixels::Rendered(image),
+                truth: (!t.is_empty()).then_some(truth),
+            })
+        },
+    );
+    let Ok(items) = out;
+    items
 }
 
 /// Evaluate `detector` on `source`. `limit`: at most this many images
@@ -293,10 +280,6 @@ pub fn eval(
     limit: usize,
     threads: usize,
 ) -> Result<EvalReport, DatasetError> {
-    let threads = match threads {
-        0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
-        t => t,
-    };
     let (items, source_name) = match source {
         EvalSource::Dataset { dir, list } => (
             dataset_items(dir, list.as_deref(), limit)?,

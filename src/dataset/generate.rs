@@ -33,8 +33,6 @@
 //! which threads finish.
 
 use std::path::Path;
-use std::sync::Mutex;
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 use nalgebra::{Isometry3, Point3, Vector3};
 use rand::{Rng, SeedableRng};
@@ -589,6 +587,36 @@ impl Generator {
     }
 }
 
+impl Generator {
+    /// Render trajectory `t` into `images_dir` with this thread's
+    /// `renderer` and frame buffer `rgb`: its frames' rows, condition and
+    /// tilt.
+    fn trajectory(
+        &self,
+        renderer: &mut Renderer,
+        rgb: &mut [u8],
+        images_dir: &Path,
+        t: usize,
+        progress: &(dyn Fn(u64) + Sync),
+    ) -> Result<Vec<Finished>, DatasetError> {
+        let mut rows = Vec::new();
+        let plan = self.plan(t);
+        // Frames of one scene are consecutive: compile each once.
+        for (si, sp) in plan.scenes.iter().enumerate() {
+            let scene = Scene::with_photos(&sp.params, self.photos.as_deref())?;
+            for frame in plan.frames.iter().filter(|f| f.scene == si) {
+                let gt = self.render(renderer, &scene, frame, rgb)?;
+                let path = images_dir.join(format!("{:05}.png", frame.index));
+                format::save_png(&path, self.opts.width, self.opts.height, rgb)?;
+                let (l, f) = self.rows(sp, frame, &gt);
+                rows.push((l, f, sp.condition, frame.tilt));
+                progress(1);
+            }
+        }
+        Ok(rows)
+    }
+}
+
 /// A standard normal draw (Box–Muller; rand_distr is not a dependency).
 fn gaussian(rng: &mut ChaCha8Rng) -> f64 {
     let u1: f64 = rng.random_range(f64::EPSILON..1.0);
@@ -612,63 +640,18 @@ pub fn generate(
     let generator = Generator::new(config, opts)?;
     let images_dir = format::create_dataset_dir(out)?;
     let n_traj = generator.trajectories();
-    let threads = match opts.threads {
-        0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
-        n => n,
-    }
-    .min(n_traj)
-    .max(1);
-    let next = AtomicUsize::new(0);
-    let failed = AtomicBool::new(false);
-    let results: Mutex<Vec<Option<Vec<Finished>>>> = Mutex::new(vec![None; n_traj]);
-    let first_error: Mutex<Option<DatasetError>> = Mutex::new(None);
     let (w, h) = (opts.width, opts.height);
-    std::thread::scope(|s| {
-        for _ in 0..threads {
-            s.spawn(|| {
-                let run = || -> Result<(), DatasetError> {
-                    let mut renderer = generator.renderer()?;
-                    let mut rgb = vec![0u8; 3 * w as usize * h as usize];
-                    loop {
-                        if failed.load(Ordering::Relaxed) {
-                            return Ok(());
-                        }
-                        let t = next.fetch_add(1, Ordering::Relaxed);
-                        if t >= n_traj {
-                            return Ok(());
-                        }
-                        let mut rows = Vec::new();
-                        let plan = generator.plan(t);
-                        // Frames of one scene are consecutive: compile each once.
-                        for (si, sp) in plan.scenes.iter().enumerate() {
-                            let scene =
-                                Scene::with_photos(&sp.params, generator.photos.as_deref())?;
-                            for frame in plan.frames.iter().filter(|f| f.scene == si) {
-                                let gt =
-                                    generator.render(&mut renderer, &scene, frame, &mut rgb)?;
-                                let path = images_dir.join(format!("{:05}.png", frame.index));
-                                format::save_png(&path, w, h, &rgb)?;
-                                let (l, f) = generator.rows(sp, frame, &gt);
-                                rows.push((l, f, sp.condition, frame.tilt));
-                                progress(1);
-                            }
-                        }
-                        results.lock().unwrap_or_else(|e| e.into_inner())[t] = Some(rows);
-                    }
-                };
-                if let Err(e) = run() {
-                    failed.store(true, Ordering::Relaxed);
-                    first_error
-                        .lock()
-                        .unwrap_or_else(|e| e.into_inner())
-                        .get_or_insert(e);
-                }
-            });
-        }
-    });
-    if let Some(e) = first_error.into_inner().unwrap_or_else(|e| e.into_inner()) {
-        return Err(e);
-    }
+    let results = crate::parallel::map_indexed(
+        n_traj,
+        opts.threads,
+        || {
+            Ok((
+                generator.renderer()?,
+                vec![0u8; 3 * w as usize * h as usize],
+            ))
+        },
+        |(renderer, rgb), t| generator.trajectory(renderer, rgb, &images_dir, t, progress),
+    )?;
     let mut labels = Vec::with_capacity(opts.count);
     let mut frames = FramesTable {
         extra_columns: EXTRA_COLUMNS.iter().map(|s| s.to_string()).collect(),
@@ -676,8 +659,8 @@ pub fn generate(
     };
     let mut conditions = std::collections::BTreeMap::new();
     let mut steep = 0;
-    for rows in results.into_inner().unwrap_or_else(|e| e.into_inner()) {
-        for (l, f, c, tilt) in rows.unwrap_or_default() {
+    for rows in results {
+        for (l, f, c, tilt) in rows {
             labels.push(l);
             frames.rows.push(f);
             *conditions.entry(c.to_string()).or_insert(0) += 1;

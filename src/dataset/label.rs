@@ -10,8 +10,6 @@
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::sync::Mutex;
-use std::sync::atomic::{AtomicUsize, Ordering};
 
 use serde::Serialize;
 
@@ -98,6 +96,72 @@ fn images_of(dir: &Path) -> Result<(Vec<String>, Option<Vec<LabelRow>>), Dataset
     Ok((files, None))
 }
 
+/// Refuse an `--out` that would overwrite the ground truth of `dir`.
+fn check_out(dir: &Path, out: &Path, has_truth: bool) -> Result<(), DatasetError> {
+    if !has_truth || out.file_name() != Some(std::ffi::OsStr::new(LABELS_CSV)) {
+        return Ok(());
+    }
+    let same = match (
+        out.parent().map(std::fs::canonicalize),
+        std::fs::canonicalize(dir),
+    ) {
+        (Some(Ok(a)), Ok(b)) => a == b,
+        _ => false,
+    };
+    if same {
+        return Err(DatasetError::Argument {
+            arg: "--out",
+            reason: format!(
+                "{} holds the ground truth; write the automatic labels elsewhere",
+                out.display()
+            ),
+        });
+    }
+    Ok(())
+}
+
+/// One image's outcome: relative corners and the image size, or why it
+/// got no label.
+type Outcome = Result<([[f64; 2]; 4], u32, u32), String>;
+
+/// Label one image with `det`, reusing `frame`'s buffer.
+fn label_one(det: &mut QuadDetector, frame: &mut Frame, path: &Path) -> Outcome {
+    let (w, h, rgb) = format::load_rgb(path).map_err(|e| e.to_string())?;
+    frame.width = w;
+    frame.height = h;
+    frame.rgb = rgb;
+    match det.detect(frame) {
+        Ok(Some(d)) => Ok((
+            d.corners.map(|[u, v]| [u / f64::from(w), v / f64::from(h)]),
+            w,
+            h,
+        )),
+        Ok(None) => Err("no quadrilateral found".into()),
+        Err(e) => Err(e.to_string()),
+    }
+}
+
+/// The `condition` column of frames.csv by file, where the set has truth
+/// and that column (the error is tabled per condition).
+fn conditions_of(
+    dir: &Path,
+    has_truth: bool,
+) -> Result<std::collections::HashMap<String, String>, DatasetError> {
+    let p = dir.join(FRAMES_CSV);
+    if !(has_truth && p.exists()) {
+        return Ok(Default::default());
+    }
+    let t = format::read_frames(&p)?;
+    Ok(match t.column("condition") {
+        Some(c) => t
+            .rows
+            .into_iter()
+            .map(|r| (r.file, r.extra[c].clone()))
+            .collect(),
+        None => Default::default(),
+    })
+}
+
 /// Label the images of `dir`.
 pub fn label(
     dir: &Path,
@@ -113,71 +177,25 @@ pub fn label(
         .out
         .clone()
         .unwrap_or_else(|| dir.join("labels_auto.csv"));
-    if truth.is_some() && out.file_name() == Some(std::ffi::OsStr::new(LABELS_CSV)) {
-        let same = match (
-            out.parent().map(std::fs::canonicalize),
-            std::fs::canonicalize(dir),
-        ) {
-            (Some(Ok(a)), Ok(b)) => a == b,
-            _ => false,
-        };
-        if same {
-            return Err(DatasetError::Argument {
-                arg: "--out",
-                reason: format!(
-                    "{} holds the ground truth; write the automatic labels elsewhere",
-                    out.display()
-                ),
-            });
-        }
-    }
+    check_out(dir, &out, truth.is_some())?;
     // Build one detector now so bad parameters fail before any work.
     QuadDetector::new(QuadConfig::with_method(opts.method))?;
     let n = files.len();
-    let threads = match opts.threads {
-        0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
-        t => t,
-    }
-    .clamp(1, n.max(1));
-    type Outcome = Result<([[f64; 2]; 4], u32, u32), String>;
-    let results: Mutex<Vec<Option<Outcome>>> = Mutex::new(vec![None; n]);
-    let next = AtomicUsize::new(0);
-    std::thread::scope(|s| {
-        for _ in 0..threads {
-            s.spawn(|| {
-                let Ok(mut det) = QuadDetector::new(QuadConfig::with_method(opts.method)) else {
-                    return;
-                };
-                let mut frame = Frame::default();
-                loop {
-                    let i = next.fetch_add(1, Ordering::Relaxed);
-                    if i >= n {
-                        return;
-                    }
-                    let outcome = match format::load_rgb(&dir.join(&files[i])) {
-                        Err(e) => Err(e.to_string()),
-                        Ok((w, h, rgb)) => {
-                            frame.width = w;
-                            frame.height = h;
-                            frame.rgb = rgb;
-                            match det.detect(&frame) {
-                                Ok(Some(d)) => Ok((
-                                    d.corners.map(|[u, v]| [u / f64::from(w), v / f64::from(h)]),
-                                    w,
-                                    h,
-                                )),
-                                Ok(None) => Err("no quadrilateral found".into()),
-                                Err(e) => Err(e.to_string()),
-                            }
-                        }
-                    };
-                    results.lock().unwrap_or_else(|e| e.into_inner())[i] = Some(outcome);
-                    progress(1);
-                }
-            });
-        }
-    });
-    let results = results.into_inner().unwrap_or_else(|e| e.into_inner());
+    let results = crate::parallel::map_indexed(
+        n,
+        opts.threads,
+        || -> Result<_, DatasetError> {
+            Ok((
+                QuadDetector::new(QuadConfig::with_method(opts.method))?,
+                Frame::default(),
+            ))
+        },
+        |(det, frame), i| {
+            let outcome = label_one(det, frame, &dir.join(&files[i]));
+            progress(1);
+            Ok(outcome)
+        },
+    )?;
     let truth_of: std::collections::HashMap<&str, &LabelRow> = truth
         .iter()
         .flatten()
@@ -185,24 +203,11 @@ pub fn label(
         .collect();
     let mut rows = Vec::new();
     let mut failures = Vec::new();
-    let condition_of: std::collections::HashMap<String, String> = match dir.join(FRAMES_CSV) {
-        p if p.exists() && truth.is_some() => {
-            let t = format::read_frames(&p)?;
-            match t.column("condition") {
-                Some(c) => t
-                    .rows
-                    .into_iter()
-                    .map(|r| (r.file, r.extra[c].clone()))
-                    .collect(),
-                None => Default::default(),
-            }
-        }
-        _ => Default::default(),
-    };
+    let condition_of = conditions_of(dir, truth.is_some())?;
     let mut acc = ErrorAccumulator::default();
     let mut by: BTreeMap<String, ErrorAccumulator> = BTreeMap::new();
     for (file, r) in files.iter().zip(results) {
-        match r.unwrap_or_else(|| Err("not processed (worker failed)".into())) {
+        match r {
             Ok((corners, w, h)) => {
                 if let Some(t) = truth_of.get(file.as_str()) {
                     acc.add(&corners, &t.corners, w, h);
