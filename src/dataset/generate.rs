@@ -506,13 +506,7 @@ impl Generator {
         if condition == "shadow_corner" {
             let corners = scene.bag().map(|b| b.corners_world()).unwrap_or_default();
             let c = corners[rng.random_range(0..4)];
-            let mut s = Shadow::over_point(
-                [c[0], c[1]],
-                rng.random_range(0.0..std::f64::consts::TAU),
-                rng.random_range(0.012..0.03),
-                rng.random_range(0.0015..0.008),
-            );
-            s.strength = rng.random_range(0.75..1.0);
+            let s = Shadow::random_over_point([c[0], c[1]], rng);
             scene.shadow = Some(s);
         }
         if rng.random_bool(JPEG_PROBABILITY) {

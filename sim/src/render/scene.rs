@@ -192,6 +192,20 @@ impl Shadow {
             strength: 0.9,
         }
     }
+
+    /// The "shadow_corner" condition's hard shadow over `point`: direction,
+    /// width, penumbra and strength drawn from `rng`, in that order (the
+    /// data generator and the test sets draw the same).
+    pub fn random_over_point(point: [f64; 2], rng: &mut impl Rng) -> Self {
+        let mut s = Self::over_point(
+            point,
+            rng.random_range(0.0..std::f64::consts::TAU),
+            rng.random_range(0.012..0.03),
+            rng.random_range(0.0015..0.008),
+        );
+        s.strength = rng.random_range(0.75..1.0);
+        s
+    }
 }
 
 /// Shape of a distractor object.

@@ -233,13 +233,7 @@ impl TestImage {
             );
             let c = gt.corners_world[2];
             let mut rng = ChaCha8Rng::seed_from_u64(self.seed ^ 0x5AD0);
-            let mut s = Shadow::over_point(
-                [c[0], c[1]],
-                rng.random_range(0.0..std::f64::consts::TAU),
-                rng.random_range(0.012..0.03),
-                rng.random_range(0.0015..0.008),
-            );
-            s.strength = rng.random_range(0.75..1.0);
+            let s = Shadow::random_over_point([c[0], c[1]], &mut rng);
             p.shadow = Some(s);
         }
         p
