@@ -58,44 +58,30 @@ fn bench(c: &mut Criterion) {
                 })
             },
         );
-        c.bench_function(
-            &format!("cpu_render_{}x{}_t{threads}", k.width, k.height),
-            |b| {
-                b.iter_custom(|iters| {
-                    let t0 = thread_cpu();
-                    for _ in 0..iters {
-                        i += 1;
-                        let opts = FrameOptions {
-                            frame_index: i,
-                            motion: None,
-                        };
-                        std::hint::black_box(
-                            r.render(&scene, &pose, &opts, &mut buf).expect("render"),
-                        );
-                    }
-                    thread_cpu() - t0
-                })
-            },
-        );
-        c.bench_function(
-            &format!("proc_cpu_render_{}x{}_t{threads}", k.width, k.height),
-            |b| {
-                b.iter_custom(|iters| {
-                    let t0 = process_cpu();
-                    for _ in 0..iters {
-                        i += 1;
-                        let opts = FrameOptions {
-                            frame_index: i,
-                            motion: None,
-                        };
-                        std::hint::black_box(
-                            r.render(&scene, &pose, &opts, &mut buf).expect("render"),
-                        );
-                    }
-                    process_cpu() - t0
-                })
-            },
-        );
+        for (prefix, cpu) in [
+            ("cpu_", thread_cpu as fn() -> std::time::Duration),
+            ("proc_cpu_", process_cpu),
+        ] {
+            c.bench_function(
+                &format!("{prefix}render_{}x{}_t{threads}", k.width, k.height),
+                |b| {
+                    b.iter_custom(|iters| {
+                        let t0 = cpu();
+                        for _ in 0..iters {
+                            i += 1;
+                            let opts = FrameOptions {
+                                frame_index: i,
+                                motion: None,
+                            };
+                            std::hint::black_box(
+                                r.render(&scene, &pose, &opts, &mut buf).expect("render"),
+                            );
+                        }
+                        cpu() - t0
+                    })
+                },
+            );
+        }
     }
     c.bench_function("scene_new", |b| b.iter(|| Scene::new(&p).expect("scene")));
 }

@@ -16,6 +16,13 @@ fn ibvsd_ort(args: &[&str]) -> std::process::Output {
         .unwrap()
 }
 
+/// `ibvsd eval --detector quad --dataset DIR EXTRA…`.
+fn eval_quad(dir: &str, extra: &[&str]) -> std::process::Output {
+    let mut args = vec!["eval", "--detector", "quad", "--dataset", dir];
+    args.extend_from_slice(extra);
+    ibvsd_ort(&args)
+}
+
 #[test]
 fn onnx_model_on_dataset_and_testset() {
     let d = dataset("eval-ds", 8, 2, 4);
@@ -135,13 +142,7 @@ fn cli_table_json_and_bad_input() {
     }
     assert!(stdout.contains("x1") && stdout.contains("y4"), "{stdout}");
     // Missing folder.
-    let out = ibvsd_ort(&[
-        "eval",
-        "--detector",
-        "quad",
-        "--dataset",
-        "/nonexistent/eval",
-    ]);
+    let out = eval_quad("/nonexistent/eval", &[]);
     assert_eq!(out.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent/eval"));
     // Malformed labels.csv line.
@@ -152,28 +153,14 @@ fn cli_table_json_and_bad_input() {
         "file,x1,y1,x2,y2,x3,y3,x4,y4\nimages/00000.png,0.1,0.2,0.3,0.4,0.5,0.6,0.7,nan\n",
     )
     .unwrap();
-    let out = ibvsd_ort(&[
-        "eval",
-        "--detector",
-        "quad",
-        "--dataset",
-        bad.to_str().unwrap(),
-    ]);
+    let out = eval_quad(bad.to_str().unwrap(), &[]);
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(1));
     assert!(err.contains("labels.csv:2:") && err.contains("y4"), "{err}");
     // A wrong-size image counts as an error row with the reason.
     ibvsd::dataset::format::save_png(&d.join("images/00001.png"), 32, 18, &[0u8; 32 * 18 * 3])
         .unwrap();
-    let out = ibvsd_ort(&[
-        "eval",
-        "--detector",
-        "quad",
-        "--dataset",
-        d.to_str().unwrap(),
-        "--json",
-        json.to_str().unwrap(),
-    ]);
+    let out = eval_quad(d.to_str().unwrap(), &["--json", json.to_str().unwrap()]);
     assert!(out.status.success());
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
