@@ -330,13 +330,7 @@ pub fn generate_v1() -> TestSetSpec {
                     None,
                     |_| false,
                 );
-                let inside = gt.corners.iter().all(|c| {
-                    c[0] >= 4.0
-                        && c[0] <= f64::from(k.width) - 4.0
-                        && c[1] >= 4.0
-                        && c[1] <= f64::from(k.height) - 4.0
-                });
-                if inside {
+                if all_inside(&gt.corners, &k) {
                     found = Some(pose);
                     break;
                 }
@@ -463,13 +457,7 @@ pub fn bag_view(
         ];
         let pose = look_at_pose(aim, d, tilt, az, roll);
         let gt = super::truth::compute(renderer.model(), &pose, p.truth_points(), None, |_| false);
-        let inside = gt.corners.iter().all(|c| {
-            c[0] >= 4.0
-                && c[0] <= f64::from(k.width) - 4.0
-                && c[1] >= 4.0
-                && c[1] <= f64::from(k.height) - 4.0
-        });
-        if inside {
+        if all_inside(&gt.corners, k) {
             return Some(pose);
         }
     }
@@ -511,4 +499,15 @@ pub fn empty_view(
         }
     }
     None
+}
+
+/// Whether every corner lies at least 4 px inside the image: a test
+/// image's pose is kept only when the whole bag is in view.
+fn all_inside(corners: &[[f64; 2]; 4], k: &Intrinsics) -> bool {
+    corners.iter().all(|c| {
+        c[0] >= 4.0
+            && c[0] <= f64::from(k.width) - 4.0
+            && c[1] >= 4.0
+            && c[1] <= f64::from(k.height) - 4.0
+    })
 }

@@ -58,6 +58,20 @@ fn srgb_to_linear(v: u8) -> f64 {
     }
 }
 
+/// Barrel distortion (k1 −0.12, k2 0.03) on every third image from the
+/// second, none on the others: the scan covers both lens paths.
+fn every_third_barrel(n: usize) -> Distortion {
+    if n % 3 == 1 {
+        Distortion {
+            k1: -0.12,
+            k2: 0.03,
+            ..Default::default()
+        }
+    } else {
+        Distortion::default()
+    }
+}
+
 #[test]
 fn ground_truth_matches_independent_projection() {
     let k = Intrinsics::zed_mini_320x180();
@@ -422,15 +436,7 @@ fn simd_and_scalar_paths_agree_bit_for_bit() {
     let mut checked = 0;
     for (n, t) in images.iter().step_by(37).take(12).enumerate() {
         let scene = Scene::new(&t.scene_params()).expect("scene");
-        let dist = if n % 3 == 1 {
-            Distortion {
-                k1: -0.12,
-                k2: 0.03,
-                ..Default::default()
-            }
-        } else {
-            Distortion::default()
-        };
+        let dist = every_third_barrel(n);
         let opts = FrameOptions {
             frame_index: n as u64,
             motion: (n % 4 == 2).then_some(Motion {
@@ -475,15 +481,7 @@ fn threaded_and_single_threaded_agree_bit_for_bit() {
         }
         jpeg += usize::from(params.sensor.jpeg_quality.is_some());
         let scene = Scene::new(&params).expect("scene");
-        let dist = if n % 3 == 1 {
-            Distortion {
-                k1: -0.12,
-                k2: 0.03,
-                ..Default::default()
-            }
-        } else {
-            Distortion::default()
-        };
+        let dist = every_third_barrel(n);
         let opts = FrameOptions {
             frame_index: 7 + n as u64,
             motion: (n % 2 == 0).then_some(Motion {
