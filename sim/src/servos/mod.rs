@@ -9,8 +9,14 @@
 //! runs exact and deterministic.
 //!
 //! Modules: [`protocol`] (framing, CRC, stuffing, parser), [`table`] (control
-//! table), `servo` (one servo's memory and motion model), `chain` (dispatch,
-//! faults, pty serving). Fault injection is in [`crate::fault`].
+//! table), `servo` (one servo's memory; `servo/motion` its motion model),
+//! `chain` (dispatch and faults), `transport` (pty serving). Fault injection
+//! is in [`crate::fault`].
+//!
+//! The mock keeps its own control table and protocol codec on purpose, apart
+//! from the daemon's driver (src/servo/dynamixel, dynamixel2): written from
+//! the e-Manual a second time, they are an independent oracle of the driver's
+//! bytes, and a mistake shared by both would have to be made twice.
 //!
 //! Deliberate simplifications (what the daemon's tests can rely on, and not):
 //! - Sync/bulk read: each listed, plugged-in servo answers in list order even
@@ -30,12 +36,14 @@ mod chain;
 pub mod protocol;
 mod servo;
 pub mod table;
+mod transport;
 
-pub use chain::{ChainArm, ChainConfig, MockChain, OMX_JOINT_LIMITS, baud_index};
+pub use chain::{ChainArm, ChainConfig, OMX_JOINT_LIMITS, baud_index};
 pub use servo::{
     ACCEL_UNIT_RPM2, CENTER_TICKS, GoalItem, GoalRecord, GoalSource, OVERLOAD_AFTER, ServoSnapshot,
     TICKS_PER_RAD, VELOCITY_UNIT_RPM, WATCHDOG_UNIT, hw_error, rad_to_ticks, ticks_to_rad,
 };
+pub use transport::MockChain;
 
 pub(crate) use chain::Shared;
 
