@@ -126,6 +126,7 @@ pub fn run_all(cfg: &Config, paths: &Paths) -> Vec<Check> {
     out.push(check_video(cfg));
     out.extend(check_rt(cfg));
     out.push(check_onnx(cfg));
+    out.push(check_model(cfg));
     out.extend(check_iceoryx(paths));
     out
 }
@@ -538,6 +539,51 @@ fn check_onnx(cfg: &Config) -> Check {
         Err(e) => Check::skipped(
             NAME,
             format!("detector.kind is not \"onnx\"; library not found: {e}"),
+        ),
+    }
+}
+
+/// The keypoint model: found by the daemon's lookup order (the configured
+/// file, else the installed or the shipped one), and it loads (the load
+/// checks the ONNX contract).
+fn check_model(cfg: &Config) -> Check {
+    use crate::detect::model_lookup;
+    use crate::detect::onnx::{OnnxConfig, OnnxDetector};
+    const NAME: &str = "keypoint model";
+    if cfg.detector.kind != DetectorKind::Onnx {
+        return Check::skipped(NAME, format!("detector.kind is {:?}", cfg.detector.kind));
+    }
+    let (model, source) = match model_lookup::resolve(cfg.detector.model.as_deref()) {
+        Ok(found) => found,
+        Err(e) => {
+            let shipped = model_lookup::SHIPPED_MODEL;
+            return Check::problem(
+                NAME,
+                e.to_string(),
+                match &cfg.detector.model {
+                    Some(p) => format!(
+                        "install the model there (the shipped one: `install -Dm644 models/{shipped} {}`), or change detector.model",
+                        p.display()
+                    ),
+                    None => format!(
+                        "install the shipped model: `install -Dm644 models/{shipped} /usr/share/ibvsd/models/{shipped}`"
+                    ),
+                },
+            );
+        }
+    };
+    let loaded = OnnxDetector::load(&OnnxConfig {
+        model: model.clone(),
+        library: cfg.detector.ort_library.clone(),
+        threads: 1,
+        use_cuda: false,
+    });
+    match loaded {
+        Ok(_) => Check::ok(NAME, format!("{} ({source}) loads", model.display())),
+        Err(e) => Check::problem(
+            NAME,
+            format!("{} ({source}) does not load: {e}", model.display()),
+            "re-export the model (python3 -m train export) or install the shipped one",
         ),
     }
 }

@@ -41,8 +41,10 @@ pub struct DetectorConfig {
     pub kind: DetectorKind,
     /// With kind = "quad": "robust" (default) or "extreme-lines".
     pub quad_method: QuadMethod,
-    /// ONNX model file; required when kind = "onnx". Relative paths are
-    /// relative to the working directory. Default absent.
+    /// ONNX model file for kind = "onnx". Relative paths are relative to
+    /// the working directory. Default absent: the installed model
+    /// (/var/lib/ibvsd/models/keypoints.onnx), else the shipped one beside
+    /// the binary.
     pub model: Option<PathBuf>,
     /// Intra-op threads for inference; 0 (default) lets the runtime choose.
     /// The inference pool runs at normal priority, never SCHED_FIFO.
@@ -72,12 +74,15 @@ impl DetectorConfig {
     pub(crate) fn validate(&self, camera: CameraSource) -> Check {
         in_range("detector.threads", self.threads, 0, 256)?;
         match self.kind {
+            // Unset: the installed or the shipped model (model_lookup).
             DetectorKind::Onnx => ensure(
                 self.model
                     .as_ref()
-                    .is_some_and(|p| !p.as_os_str().is_empty()),
+                    .is_none_or(|p| !p.as_os_str().is_empty()),
                 "detector.model",
-                || "kind = \"onnx\" needs a model path (an .onnx file)".into(),
+                || {
+                    "must be a path to an .onnx file (omit the key for the installed or shipped model)".into()
+                },
             )?,
             DetectorKind::Truth => ensure(camera == CameraSource::Sim, "detector.kind", || {
                 "\"truth\" exists only in the simulator: it needs camera.source = \"sim\"".into()

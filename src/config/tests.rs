@@ -412,10 +412,15 @@ fn servo_bus() {
 #[test]
 fn detector_rules() {
     invalid(
-        "[camera]\nsource = \"v4l2\"\n[servo]\nbackend = \"serial\"\n[detector]\nkind = \"onnx\"\n",
+        "[camera]\nsource = \"v4l2\"\n[servo]\nbackend = \"serial\"\n[detector]\nkind = \"onnx\"\nmodel = \"\"\n",
         "detector.model",
-        "needs a model path",
+        "must be a path",
     );
+    // Unset: the lookup order finds the installed or the shipped model.
+    parse(
+        "[camera]\nsource = \"v4l2\"\n[servo]\nbackend = \"serial\"\n[detector]\nkind = \"onnx\"\n",
+    )
+    .unwrap();
     invalid(
         "[camera]\nsource = \"v4l2\"\n[servo]\nbackend = \"serial\"\n",
         "detector.kind",

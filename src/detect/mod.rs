@@ -54,6 +54,7 @@ pub trait KeypointDetector: Send {
 }
 pub mod apriltag;
 pub mod faulty;
+pub mod model_lookup;
 pub mod onnx;
 pub mod quad;
 pub mod truth;

@@ -25,6 +25,7 @@ use ort::value::Tensor;
 
 pub use self::contract::{CORNER_ORDER, Contract, DEFAULT_SCALE, Layout, Preprocess};
 pub use self::runtime::{LibrarySource, RuntimeError, resolve_library, site_packages_dirs};
+use super::model_lookup::ModelSource;
 use super::{DetectError, Detection, KeypointDetector};
 use crate::camera::Frame;
 use crate::config::DetectorConfig;
@@ -55,12 +56,18 @@ pub struct OnnxConfig {
 }
 
 impl OnnxConfig {
-    /// From the `[detector]` config section (`model` must be set).
+    /// From the `[detector]` config section: `detector.model`, or when it
+    /// is unset the installed or the shipped model (the lookup order of
+    /// [`model_lookup`](super::model_lookup)).
     pub fn from_detector_config(cfg: &DetectorConfig) -> Result<Self, DetectError> {
-        let model = cfg.model.clone().ok_or_else(|| DetectError::Load {
-            detector: NAME.into(),
-            reason: "detector.model is not set (kind = \"onnx\" needs an .onnx file)".into(),
-        })?;
+        let (model, source) =
+            super::model_lookup::resolve(cfg.model.as_deref()).map_err(|e| DetectError::Load {
+                detector: NAME.into(),
+                reason: e.to_string(),
+            })?;
+        if source != ModelSource::Config {
+            tracing::info!("detector.model unset: the {source} {}", model.display());
+        }
         Ok(OnnxConfig {
             model,
             library: cfg.ort_library.clone(),

@@ -10,7 +10,7 @@ use std::sync::Arc;
 use ibvs_sim::servos::{ChainConfig, MockChain};
 use ibvsd::clock::StepClock;
 
-const CHECKS: [&str; 10] = [
+const CHECKS: [&str; 11] = [
     "config",
     "serial device",
     "FTDI latency_timer",
@@ -19,6 +19,7 @@ const CHECKS: [&str; 10] = [
     "RLIMIT_RTPRIO",
     "RLIMIT_MEMLOCK",
     "ONNX Runtime",
+    "keypoint model",
     "iceoryx2 /dev/shm",
     "iceoryx2 service folder",
 ];
@@ -26,6 +27,7 @@ const CHECKS: [&str; 10] = [
 fn doctor(config: &std::path::Path) -> (Option<i32>, String, String) {
     let out = Command::new(env!("CARGO_BIN_EXE_ibvsd"))
         .args(["doctor", "--config", config.to_str().unwrap()])
+        .env("ORT_DYLIB_PATH", crate::common::onnx::library())
         .output()
         .unwrap();
     (
@@ -33,6 +35,14 @@ fn doctor(config: &std::path::Path) -> (Option<i32>, String, String) {
         String::from_utf8_lossy(&out.stdout).into_owned(),
         String::from_utf8_lossy(&out.stderr).into_owned(),
     )
+}
+
+/// The line of check `name` in doctor's output.
+fn line_of(out: &str, name: &str) -> String {
+    out.lines()
+        .find(|l| l.contains(&format!("] {name}:")))
+        .unwrap_or_else(|| panic!("{name} missing:\n{out}"))
+        .to_string()
 }
 
 #[test]
@@ -63,17 +73,47 @@ fn reports_every_check_and_the_missing_devices_on_this_machine() {
             "{name} missing:\n{out}"
         );
     }
-    let line = |name: &str| {
-        out.lines()
-            .find(|l| l.contains(&format!("] {name}:")))
-            .unwrap()
-            .to_string()
-    };
+    let line = |name: &str| line_of(&out, name);
     assert!(line("serial device").starts_with("[PROBLEM]"), "{out}");
     assert!(line("video device").starts_with("[PROBLEM]"), "{out}");
     assert!(line("video device").contains("/dev/video-ibvsd-missing"));
     assert!(line("servos").starts_with("[n.a."), "{out}");
     assert!(out.contains("fix: plug in the U2D2"), "{out}");
+    // The shipped config's model path is not installed here: a problem
+    // naming it, with the install command.
+    let model = line("keypoint model");
+    assert!(model.starts_with("[PROBLEM]"), "{out}");
+    assert!(
+        model.contains("/usr/share/ibvsd/models/keypoints-rt.onnx"),
+        "{model}"
+    );
+    assert!(
+        out.contains("install -Dm644 models/keypoints-rt.onnx"),
+        "{out}"
+    );
+    // Unset: the checkout's shipped model, which loads.
+    c.detector.model = None;
+    std::fs::write(&cfg, c.to_toml_string().unwrap()).unwrap();
+    let (_, out, _) = doctor(&cfg);
+    let model = line_of(&out, "keypoint model");
+    assert!(
+        model.starts_with("[ok") && model.contains("shipped model"),
+        "{out}"
+    );
+    // A file that is not a model is reported, not a panic.
+    let junk = dir.join("junk.onnx");
+    std::fs::write(&junk, b"not a model").unwrap();
+    c.detector.model = Some(junk.clone());
+    std::fs::write(&cfg, c.to_toml_string().unwrap()).unwrap();
+    let (_, out, err) = doctor(&cfg);
+    let model = line_of(&out, "keypoint model");
+    assert!(
+        model.starts_with("[PROBLEM]")
+            && model.contains("junk.onnx")
+            && model.contains("does not load"),
+        "{out}"
+    );
+    assert!(!err.contains("panicked"), "{err}");
     assert!(out.contains("fix: plug the ZED mini"), "{out}");
     // A config that does not load is reported too, and the checks go on.
     let (code, out, _) = doctor(&dir.join("absent.toml"));

@@ -69,10 +69,6 @@ const BAD: &[(&str, &[&str])] = &[
     ),
     ("q0_extra_entry.toml", &["sim.q0", "exactly 4", "got 5"]),
     (
-        "onnx_without_model.toml",
-        &["detector.model", "needs a model path"],
-    ),
-    (
         "syntax_error.toml",
         &[":5:8:", "servo", "TOML syntax error"],
     ),

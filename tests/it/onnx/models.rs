@@ -282,8 +282,19 @@ fn config_from_detector_section() {
     assert_eq!(cfg.library, Some(library()));
     let mut det = OnnxDetector::load(&cfg).unwrap();
     assert!(det.detect(&random_frame(320, 180, 0)).unwrap().is_some());
-    let msg = error_text(OnnxConfig::from_detector_config(&DetectorConfig::default()));
-    assert!(msg.contains("detector.model"), "{msg}");
+    // Unset: the shipped model of this checkout (above target/).
+    let shipped = OnnxConfig::from_detector_config(&DetectorConfig::default()).unwrap();
+    assert!(
+        shipped.model.ends_with("models/keypoints-rt.onnx"),
+        "{shipped:?}"
+    );
+    // Configured but missing: refused, naming it, never replaced.
+    let missing = DetectorConfig {
+        model: Some("/nonexistent/mine.onnx".into()),
+        ..DetectorConfig::default()
+    };
+    let msg = error_text(OnnxConfig::from_detector_config(&missing));
+    assert!(msg.contains("/nonexistent/mine.onnx"), "{msg}");
 }
 
 #[test]
