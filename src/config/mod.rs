@@ -24,6 +24,7 @@ mod runtime;
 mod servo;
 mod servo_convert;
 mod sim;
+mod target;
 
 use std::path::Path;
 
@@ -38,6 +39,7 @@ pub use robot::{CameraMount, DhRow, MAX_VELOCITY_LIMIT, RobotConfig, Rotation};
 pub use runtime::{CtlConfig, LoopConfig, TelemetryConfig};
 pub use servo::{DYNAMIXEL_BAUDS, MAX_SERVO_ID, SafetyConfig, ServoBackend, ServoConfig};
 pub use sim::{SimConfig, SimTarget};
+pub use target::TargetConfig;
 
 /// The simulator config, embedded in the binary (`ibvsd run --sim`).
 pub const EMBEDDED_SIM_TOML: &str = include_str!("../../config/sim.toml");
@@ -70,6 +72,9 @@ pub struct Config {
     pub ctl: CtlConfig,
     /// `[sim]`: simulated world.
     pub sim: SimConfig,
+    /// `[target]`: the tea bag on the real robot's table (absent: a goal
+    /// from `ibvs.desired.joints` is refused on the real robot).
+    pub target: Option<TargetConfig>,
 }
 
 impl Config {
@@ -123,6 +128,7 @@ impl Config {
                 self.camera.intrinsics.distortion.is_none(),
             ),
             ("detector.model", self.detector.model.is_none()),
+            ("target", self.target.is_none()),
             ("detector.ort_library", self.detector.ort_library.is_none()),
             ("ctl.group", self.ctl.group.is_none()),
             ("safety.workspace_box", self.safety.workspace_box.is_none()),
@@ -173,6 +179,9 @@ impl Config {
         self.telemetry.validate()?;
         self.ctl.validate()?;
         self.sim.validate(limits)?;
+        if let Some(t) = &self.target {
+            t.validate()?;
+        }
         check::ensure(
             // With the truth detector and an external mock (`ibvs-sim
             // servos`), the true pose comes over `sim.arm_service` and the

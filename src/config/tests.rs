@@ -562,9 +562,25 @@ fn resolved_toml_round_trips() {
 #[test]
 fn unset_optionals_are_listed() {
     let c = Config::default();
-    assert_eq!(c.unset_optional_keys().len(), 12);
+    assert_eq!(c.unset_optional_keys().len(), 13);
     let c = parse("[ctl]\ngroup = \"ibvsd\"\n[loop]\ncpu_affinity = [1]\n").unwrap();
     let unset = c.unset_optional_keys();
     assert!(!unset.contains(&"ctl.group") && !unset.contains(&"loop.cpu_affinity"));
-    assert!(unset.contains(&"detector.model"));
+    assert!(unset.contains(&"detector.model") && unset.contains(&"target"));
+}
+
+#[test]
+fn target_needs_every_key_and_plausible_values() {
+    let t = "[target]\nsize = [0.065, 0.05]\ncentre = [0.27, 0.0, 0.0]\nyaw = 0.3\n";
+    let c = parse(t).unwrap();
+    assert_eq!(c.target.as_ref().unwrap().yaw, 0.3);
+    // Round trip through the resolved TOML.
+    let back = Config::from_str(&c.to_toml_string().unwrap(), "resolved").unwrap();
+    assert_eq!(back, c);
+    let e = parse("[target]\nsize = [0.065, 0.05]\nyaw = 0.0\n").unwrap_err();
+    assert!(e.to_string().contains("centre"), "{e}");
+    let e = parse(&t.replace("0.065", "-0.065")).unwrap_err();
+    assert!(e.to_string().contains("target.size[0]"), "{e}");
+    let e = parse(&t.replace("0.27", "3.0")).unwrap_err();
+    assert!(e.to_string().contains("target.centre[0]"), "{e}");
 }

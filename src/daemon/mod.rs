@@ -102,9 +102,18 @@ pub enum DaemonError {
     /// The external mock's arm state service failed.
     #[error(transparent)]
     ArmService(#[from] ibvs_sim::arm_service::ArmServiceError),
-    /// The sim target is not fully in view at `ibvs.desired.joints`.
-    #[error("goal: the sim target is not fully in view at ibvs.desired.joints = {joints:?}")]
+    /// The target is not fully in view at `ibvs.desired.joints`.
+    #[error("goal: the target is not fully in view at ibvs.desired.joints = {joints:?}")]
     TargetNotInView {
+        /// The configured goal joints.
+        joints: [f64; 4],
+    },
+    /// A goal given as joints on the real robot, with no `[target]`.
+    #[error(
+        "goal: ibvs.desired.joints = {joints:?} needs a [target] section (the tea bag's size, \
+         centre and yaw on the table) on the real robot; or give ibvs.desired.corners"
+    )]
+    NoTarget {
         /// The configured goal joints.
         joints: [f64; 4],
     },
@@ -227,7 +236,8 @@ impl Daemon {
             writer,
         )?;
         let controller = Controller::new(arm, k, cfg.joint_limits()?, cfg.controller_config()?)?;
-        let goal = goal::initial_goal(cfg, &arm, &k, &sim_target(cfg), &servos.joints_now.q)?;
+        let target = goal::goal_target(cfg, sim);
+        let goal = goal::initial_goal(cfg, &arm, &k, target.as_ref(), &servos.joints_now.q)?;
         let settings = LoopSettings {
             autostart: opts.sim || opts.autostart,
             servos_configured: !opts.dry_run,
