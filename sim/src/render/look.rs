@@ -195,7 +195,7 @@ impl TableFamily {
 }
 
 /// A font of the print (Debian's fonts-dejavu-core, pinned by SHA-1 in
-/// [`super::fonts`]).
+/// `render::fonts`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Font {
