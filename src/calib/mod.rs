@@ -19,7 +19,7 @@
 //! Submodules: [`board`] (pattern and detection), [`intrinsics`],
 //! [`pose`] (board pose, hand-eye, table plane), [`undistort`] (the
 //! detector-side corner undistortion), [`sim`] (simulated data with known
-//! truth), [`write`] (editing the config file in place).
+//! truth), [`write`](mod@write) (editing the config file in place).
 
 pub mod board;
 pub mod intrinsics;

@@ -2,7 +2,7 @@
 //! (tests/it/fault/) and the soak run.
 //!
 //! The camera's fault *state* is the sim crate's
-//! [`CameraFaultHandle`](ibvs_sim::camera_fault::CameraFaultHandle), the one
+//! [`ibvs_sim::camera_fault::CameraFaultHandle`], the one
 //! place camera faults are injected from; [`FaultyCamera`] is what makes a
 //! real source (sim renderer, stamp camera, V4L2, replay) misbehave
 //! accordingly.

@@ -94,7 +94,7 @@ fn health_every(period_ms: u32, cycle: Duration) -> u32 {
     n.clamp(1.0, f64::from(u32::MAX)) as u32
 }
 
-/// When [`ControlLoop::run`] ends (besides the stop flag).
+/// When [`ControlLoop::run`](super::ControlLoop::run) ends (besides the stop flag).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum StopAfter {
     /// After this many cycles.

@@ -83,7 +83,7 @@ pub fn group_gid(name: &str) -> io::Result<Option<u32>> {
 }
 
 /// The supplementary groups of process `pid` (`Groups:` in
-/// /proc/<pid>/status). Empty if the process is gone.
+/// `/proc/<pid>/status`). Empty if the process is gone.
 pub fn supplementary_groups(pid: i32) -> Vec<u32> {
     let Ok(text) = std::fs::read_to_string(format!("/proc/{pid}/status")) else {
         return Vec::new();

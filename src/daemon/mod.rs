@@ -1,12 +1,12 @@
 //! Wiring: from a [`Config`] to running parts, and the run itself.
 //!
 //! [`Daemon::build`] assembles named parts, each in its own module:
-//! - [`servos`]: the servo back-end (in sim the mock chain on a pty,
+//! - `servos`: the servo back-end (in sim the mock chain on a pty,
 //!   driven by the real [`crate::servo::DynamixelBus`]; homing at start;
 //!   the dry-run bus);
-//! - [`perception`]: detector, camera, undistortion and the vision pipeline;
-//! - [`goal`]: the initial s* and Z*;
-//! - [`sinks`]: State sinks (telemetry, CSV) and the operator socket.
+//! - `perception`: detector, camera, undistortion and the vision pipeline;
+//! - `goal`: the initial s* and Z*;
+//! - `sinks`: State sinks (telemetry, CSV) and the operator socket.
 //!
 //! `--sim` starts the mock servo chain in-process on a pseudo-terminal,
 //! reading the daemon's own clock (stepped in `--lockstep`): the driver's

@@ -1,8 +1,8 @@
 //! `ibvsd dataset augment`: each image four times — as is, rotated by 180°,
 //! flipped horizontally and flipped vertically — with the corners
 //! relabelled (DESIGN.md, new order taken from old indices, 1-based):
-//! horizontal flip x' = 1 − x → [2,1,4,3]; vertical flip y' = 1 − y →
-//! [4,3,2,1]; 180° rotation x' = 1 − x, y' = 1 − y → [3,4,1,2].
+//! horizontal flip x' = 1 − x → `[2,1,4,3]`; vertical flip y' = 1 − y →
+//! `[4,3,2,1]`; 180° rotation x' = 1 − x, y' = 1 − y → `[3,4,1,2]`.
 //!
 //! The pixel transforms are exact in the continuous convention: pixel i
 //! covers [i, i+1) and goes to W−1−i, which covers [W−1−i, W−i), so a point

@@ -4,7 +4,7 @@
 //! edges ([`label`]), multiply the data by flips and a 180° rotation with
 //! the corner relabelling of DESIGN.md ([`augment`]), split by trajectory
 //! into train/test and k folds ([`split`]), and measure a detector against
-//! the labels ([`eval`]). The on-disk layout they share is [`format`].
+//! the labels ([`eval`]). The on-disk layout they share is [`format`](mod@format).
 
 pub mod augment;
 pub mod error;

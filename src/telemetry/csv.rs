@@ -10,7 +10,7 @@
 //! reading a file back gives bit-identical `State`s.
 //!
 //! Header, writer and reader are all driven by one field walk
-//! ([`visit`]), so they cannot disagree on the column order.
+//! (`visit`), so they cannot disagree on the column order.
 
 use std::fmt::Write as _;
 use std::fs::File;

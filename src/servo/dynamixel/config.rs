@@ -40,12 +40,12 @@ pub struct DynamixelConfig {
     /// are in any case strictly below the limit.
     pub velocity_margin: f64,
     /// Deadline for one bus transaction (sync read), µs. A servo not heard
-    /// from by then is reported as [`BusError::Timeout`].
+    /// from by then is reported as [`BusError::Timeout`](crate::servo::BusError::Timeout).
     pub cycle_deadline_us: u32,
     /// Drive Mode register value (0: normal direction, velocity-based
     /// profile). Direction is the sign's job, so 0 is right for the arm.
     pub drive_mode: u8,
-    /// Torque off after zeroing velocity in [`JointBus::stop`]. Default
+    /// Torque off after zeroing velocity in [`JointBus::stop`](crate::servo::JointBus::stop). Default
     /// false: the arm would fall with the camera.
     pub torque_off_on_stop: bool,
     /// After each Goal Velocity sync write, sync-read the goals back and
@@ -56,7 +56,7 @@ pub struct DynamixelConfig {
     /// transaction per cycle (18 B + 4 × 15 B ≈ 0.8 ms at 1 Mbps).
     pub verify_goals: bool,
     /// Consecutive failed transactions tolerated; the next failure is
-    /// reported as [`BusError::FailureBudgetExhausted`] so the supervisor
+    /// reported as [`BusError::FailureBudgetExhausted`](crate::servo::BusError::FailureBudgetExhausted) so the supervisor
     /// can tell a glitch from a dead bus.
     pub failure_budget: u32,
     /// Gripper Goal Position when open, ticks.

@@ -24,9 +24,9 @@
 //! (`echo 1 > /sys/bus/usb-serial/devices/ttyUSB0/latency_timer`, or a udev
 //! rule) or every cycle misses its deadline.
 //!
-//! Files: [`config`] (the driver's settings and their validation),
+//! Files: `config` (the driver's settings and their validation),
 //! `startup` (the start-up sequence, watchdog re-arm, gripper), `cycle`
-//! (the per-cycle transactions, [`JointBus`]), `errors` (`dynamixel2`'s
+//! (the per-cycle transactions, [`JointBus`](crate::servo::JointBus)), `errors` (`dynamixel2`'s
 //! errors as [`BusError`]s).
 
 mod config;
@@ -69,7 +69,7 @@ type RawBus = dynamixel2::Bus<Vec<u8>, Vec<u8>>;
 /// to spare, and several queued replies.
 const BUFFER_SIZE: usize = 1024;
 
-/// The arm's Dynamixel chain. Implements [`JointBus`].
+/// The arm's Dynamixel chain. Implements [`JointBus`](crate::servo::JointBus).
 ///
 /// Dropping it sends a best-effort zero velocity (an unwinding control
 /// thread should not leave the arm moving); a killed process is covered by
