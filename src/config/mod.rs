@@ -18,6 +18,7 @@ mod check;
 mod convert;
 mod detector;
 mod error;
+mod hazards;
 mod ibvs;
 mod robot;
 mod runtime;
@@ -182,6 +183,7 @@ impl Config {
         if let Some(t) = &self.target {
             t.validate()?;
         }
+        hazards::validate(self)?;
         check::ensure(
             // With the truth detector and an external mock (`ibvs-sim
             // servos`), the true pose comes over `sim.arm_service` and the

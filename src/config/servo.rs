@@ -54,6 +54,11 @@ pub struct ServoConfig {
     /// a killed daemon stops the arm. Multiple of 20, at most 2540 (127 ×
     /// 20 ms); 0 turns it off. Default 100.
     pub bus_watchdog_ms: u16,
+    /// Accept `bus_watchdog_ms = 0`: without the watchdog a killed daemon
+    /// leaves the servos at their last goal velocity. Default false (a
+    /// config with the watchdog off is refused); when true, every start
+    /// warns.
+    pub allow_no_watchdog: bool,
     /// Time the bus transaction of one cycle may take, µs; a reply later
     /// than this counts as missing instead of stalling the loop. Must be
     /// below the control period. Default 3000.
@@ -84,6 +89,7 @@ impl Default for ServoConfig {
             protocol: 2,
             return_delay_us: 0,
             bus_watchdog_ms: 100,
+            allow_no_watchdog: false,
             cycle_deadline_us: 3000,
             gripper_open_ticks: 2048 - 300,
             gripper_closed_ticks: 2048 + 300,

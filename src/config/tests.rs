@@ -86,7 +86,15 @@ fn forgotten_crop_of_a_stereo_frame_is_caught() {
 fn rate_range() {
     invalid("[loop]\nrate_hz = 0\n", "loop.rate_hz", "(0, 1000]");
     invalid("[loop]\nrate_hz = 1000.5\n", "loop.rate_hz", "(0, 1000]");
-    assert!(parse("[loop]\nrate_hz = 1000\n[servo]\ncycle_deadline_us = 500\n").is_ok());
+    // 1 kHz needs a bus that carries a cycle in 500 µs: not 1 Mbps (1.28 ms).
+    invalid(
+        "[loop]\nrate_hz = 1000\n[servo]\ncycle_deadline_us = 500\n",
+        "servo.baud",
+        "faster baud",
+    );
+    assert!(
+        parse("[loop]\nrate_hz = 1000\n[servo]\nbaud = 4000000\ncycle_deadline_us = 500\n").is_ok()
+    );
     invalid("[loop]\nrt_priority = 100\n", "loop.rt_priority", "[0, 99]");
     invalid(
         "[loop]\ncpu_affinity = []\n",
@@ -391,7 +399,12 @@ fn servo_bus() {
         "2540",
     );
     assert!(parse("[servo]\nbus_watchdog_ms = 2540\n").is_ok());
-    assert!(parse("[servo]\nbus_watchdog_ms = 0\n").is_ok());
+    invalid(
+        "[servo]\nbus_watchdog_ms = 0\n",
+        "servo.bus_watchdog_ms",
+        "allow_no_watchdog",
+    );
+    assert!(parse("[servo]\nbus_watchdog_ms = 0\nallow_no_watchdog = true\n").is_ok());
     invalid(
         "[loop]\nrate_hz = 10\n[servo]\nbus_watchdog_ms = 80\n",
         "servo.bus_watchdog_ms",

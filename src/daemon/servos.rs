@@ -42,6 +42,13 @@ pub(super) fn open(
     sim: bool,
     clock: &Arc<dyn Clock>,
 ) -> Result<Servos, DaemonError> {
+    if cfg.servo.bus_watchdog_ms == 0 {
+        // Allowed only with servo.allow_no_watchdog (config::hazards).
+        tracing::warn!(
+            "servo.bus_watchdog_ms = 0: the Bus Watchdog is off, so if this daemon is killed \
+             the servos keep their last goal velocity"
+        );
+    }
     let mut dcfg = cfg.dynamixel_config();
     let chain = if sim {
         let chain = spawn_mock(cfg, opts, clock)?;

@@ -97,9 +97,20 @@ fn camera_never_leaves_the_workspace_box_nor_goes_below_the_raised_table() {
     // A limit halfway down the free run's descent, once as the box's floor
     // and once as a raised table (+ the minimum height).
     let floor = start[2] - 0.5 * (start[2] - lo_z);
-    let mut boxed = base();
+    // The same goal, given in pixels: a goal in joints below the floor is
+    // refused by the config itself (config::hazards), while a goal in
+    // pixels (or one set over ctl) is kept out by the runtime guard.
+    let desired = run(&cfg, 1)[0].desired;
+    let [sx, sy] = cfg.pixel_scale();
+    let corners = std::array::from_fn(|i| [desired[2 * i] / sx, desired[2 * i + 1] / sy]);
+    let pixel_goal = || {
+        let mut c = base();
+        c.ibvs.desired = ibvsd::config::DesiredFeatures::Corners(corners);
+        c
+    };
+    let mut boxed = pixel_goal();
     boxed.safety.workspace_box = Some([[-1.0, -1.0, floor], [1.0, 1.0, 1.0]]);
-    let mut table = base();
+    let mut table = pixel_goal();
     table.safety.table_offset_m = floor - table.safety.min_camera_height_m;
     for (what, cfg) in [("box", boxed), ("table", table)] {
         let states = run(&cfg, 600);

@@ -69,6 +69,10 @@ const BAD: &[(&str, &[&str])] = &[
     ),
     ("q0_extra_entry.toml", &["sim.q0", "exactly 4", "got 5"]),
     (
+        "watchdog_off.toml",
+        &["servo.bus_watchdog_ms", "allow_no_watchdog"],
+    ),
+    (
         "syntax_error.toml",
         &[":5:8:", "servo", "TOML syntax error"],
     ),
