@@ -447,19 +447,35 @@ impl BenchLoopArgs {
     }
 }
 
+/// The log filter when neither `--log` nor `RUST_LOG` gives one: ONNX
+/// Runtime's own INFO lines (arena growth, session options; ort forwards
+/// them through tracing under the `ort` target) are noise to a user.
+const DEFAULT_LOG_FILTER: &str = "info,ort=warn";
+
 /// Logs go to stderr so that stdout stays machine-readable (check-config
-/// prints TOML there).
+/// prints TOML there). Colour only when stderr is a terminal: files, pipes
+/// and journald get plain text. iceoryx2 logs to stderr itself: errors only
+/// (its "no config file was loaded" warning is not for users) unless
+/// `IOX2_LOG_LEVEL` says otherwise, or the user opened the logs with
+/// `--log`/`RUST_LOG`, which lets its warnings through too.
 fn init_logging(filter: Option<&str>) {
-    let filter = match filter {
-        Some(f) => EnvFilter::try_new(f),
-        None => EnvFilter::try_from_default_env().or_else(|_| EnvFilter::try_new("info")),
+    use std::io::IsTerminal;
+    let env = std::env::var("RUST_LOG").ok().filter(|s| !s.is_empty());
+    let opened = filter.is_some() || env.is_some();
+    let iox2_level = if opened {
+        iceoryx2::prelude::LogLevel::Warn
+    } else {
+        iceoryx2::prelude::LogLevel::Error
     };
-    let filter = filter.unwrap_or_else(|e| {
-        eprintln!("warning: bad log filter ({e}); using `info`");
-        EnvFilter::new("info")
+    iceoryx2::prelude::set_log_level_from_env_or(iox2_level);
+    let filter = filter.or(env.as_deref()).unwrap_or(DEFAULT_LOG_FILTER);
+    let filter = EnvFilter::try_new(filter).unwrap_or_else(|e| {
+        eprintln!("warning: bad log filter `{filter}` ({e}); using `{DEFAULT_LOG_FILTER}`");
+        EnvFilter::new(DEFAULT_LOG_FILTER)
     });
     tracing_subscriber::fmt()
         .with_env_filter(filter)
+        .with_ansi(std::io::stderr().is_terminal())
         .with_writer(std::io::stderr)
         .init();
 }

@@ -1,0 +1,108 @@
+//! What a user reads on every run: a piped `ibvsd run --sim --lockstep`
+//! with the shipped ONNX model writes plain text to stderr (no ANSI escape
+//! byte), no ONNX Runtime INFO line and no iceoryx2 config warning; with
+//! `--log` the logs open up again.
+
+use std::path::Path;
+use std::process::{Command, Output, Stdio};
+
+use ibvsd::config::{Config, DetectorKind};
+
+/// A sim config with the ONNX detector, its own ctl socket and State
+/// service, written under `dir`.
+fn onnx_config(dir: &Path, name: &str) -> std::path::PathBuf {
+    let mut cfg = Config::embedded_sim().unwrap();
+    cfg.detector.kind = DetectorKind::Onnx;
+    cfg.detector.model = Some(crate::common::onnx::root().join("models/keypoints-rt.onnx"));
+    cfg.detector.threads = 1;
+    cfg.ctl.socket = dir.join("ctl.sock");
+    cfg.telemetry.service = format!("ibvsd-clean/{}/{name}/state", std::process::id());
+    let p = dir.join("ibvsd.toml");
+    std::fs::write(&p, cfg.to_toml_string().unwrap()).unwrap();
+    p
+}
+
+/// Run the real binary for 40 lockstep cycles (40 frames through the
+/// network), stdout and stderr piped, with no log settings from the
+/// caller's environment. `ORT_LOG=info` makes ONNX Runtime emit its INFO
+/// lines, so that the default filter is what keeps them out.
+fn run(config: &Path, extra: &[&str]) -> Output {
+    let out = Command::new(env!("CARGO_BIN_EXE_ibvsd"))
+        .args(extra)
+        .args([
+            "run",
+            "--sim",
+            "--lockstep",
+            "--iterations",
+            "40",
+            "--config",
+        ])
+        .arg(config)
+        .env_remove("RUST_LOG")
+        .env_remove("IOX2_LOG_LEVEL")
+        .env("ORT_LOG", "info")
+        .env("ORT_DYLIB_PATH", crate::common::onnx::library())
+        .stdin(Stdio::null())
+        .output()
+        .expect("run ibvsd");
+    assert!(
+        out.status.success(),
+        "ibvsd run: {}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+/// Lines that ort forwarded from ONNX Runtime at INFO (their span is `ort`).
+fn ort_info_lines(stderr: &str) -> Vec<&str> {
+    stderr
+        .lines()
+        .filter(|l| l.contains(" INFO ") && (l.contains("ort{") || l.contains("ort::")))
+        .collect()
+}
+
+fn iceoryx2_config_warnings(stderr: &str) -> Vec<&str> {
+    stderr
+        .lines()
+        .filter(|l| l.contains("global_config") || l.contains("No config file was loaded"))
+        .collect()
+}
+
+#[test]
+fn a_piped_onnx_run_writes_plain_quiet_stderr() {
+    let dir = crate::common::scratch_dir("clean-output-default");
+    let out = run(&onnx_config(&dir, "default"), &[]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.stderr.contains(&0x1b) && !out.stdout.contains(&0x1b),
+        "an ESC byte in the piped output:\n{stderr}"
+    );
+    assert_eq!(ort_info_lines(&stderr), Vec::<&str>::new(), "{stderr}");
+    assert_eq!(
+        iceoryx2_config_warnings(&stderr),
+        Vec::<&str>::new(),
+        "{stderr}"
+    );
+    // The daemon's own INFO lines still come through, and the run happened.
+    assert!(stderr.contains(" INFO "), "no INFO line at all:\n{stderr}");
+    assert!(
+        String::from_utf8_lossy(&out.stdout).contains("cycles"),
+        "no run summary: {}",
+        String::from_utf8_lossy(&out.stdout)
+    );
+}
+
+#[test]
+fn log_opens_onnx_runtime_info_lines_again() {
+    // The filter test above could pass because ONNX Runtime said nothing:
+    // with `--log info` the same run shows its INFO lines, still uncoloured.
+    let dir = crate::common::scratch_dir("clean-output-log");
+    let out = run(&onnx_config(&dir, "log"), &["--log", "info"]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.stderr.contains(&0x1b), "an ESC byte:\n{stderr}");
+    assert!(
+        !ort_info_lines(&stderr).is_empty(),
+        "no ONNX Runtime INFO line with --log info:\n{stderr}"
+    );
+}
