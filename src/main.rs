@@ -336,16 +336,112 @@ struct RunArgs {
     /// servos (first run on a real arm: watch the commanded rates).
     #[arg(long)]
     dry_run: bool,
+    /// Override detector.kind of the config. `apriltag` with --sim switches
+    /// the sim scene to the four-tag target; `onnx` without a model in the
+    /// config uses the installed, else the shipped model.
+    #[arg(long, value_enum, value_name = "KIND")]
+    detector: Option<DetectorArg>,
+}
+
+/// `ibvsd run --detector`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum DetectorArg {
+    /// Exact projected corners (sim only): control apart from perception.
+    Truth,
+    /// Classical quadrilateral finder on the frames.
+    Quad,
+    /// AprilTags (the sim's four-tag scene).
+    Apriltag,
+    /// The keypoint network through ONNX Runtime.
+    Onnx,
+}
+
+impl RunArgs {
+    /// Apply `--detector` to the loaded config and check the result.
+    fn apply_detector(&self, config: &mut Config) -> Outcome {
+        use ibvsd::config::{CameraSource, DetectorKind, SimTarget};
+        let Some(kind) = self.detector else {
+            return Ok(());
+        };
+        config.detector.kind = match kind {
+            DetectorArg::Truth => DetectorKind::Truth,
+            DetectorArg::Quad => DetectorKind::Quad,
+            DetectorArg::Apriltag => DetectorKind::Apriltag,
+            DetectorArg::Onnx => DetectorKind::Onnx,
+        };
+        let sim_camera = config.camera.source == CameraSource::Sim;
+        match kind {
+            DetectorArg::Apriltag if sim_camera => config.sim.target = SimTarget::Apriltags,
+            DetectorArg::Truth if !sim_camera => {
+                eprintln!(
+                    "error: --detector truth needs the simulated camera (camera.source = \"sim\"); \
+                     this config's camera is {:?}",
+                    config.camera.source
+                );
+                return Err(Failure::Usage);
+            }
+            _ => {}
+        }
+        config.validate("--detector")?;
+        Ok(())
+    }
+}
+
+/// The first line of the run summary: which detector ran, on what.
+fn detector_line(config: &Config) -> String {
+    use ibvsd::config::{DetectorKind, QuadMethod, SimTarget};
+    let d = &config.detector;
+    match d.kind {
+        DetectorKind::Truth => {
+            "detector: truth (exact projected corners, no image processing)".to_owned()
+        }
+        DetectorKind::Onnx => {
+            let model = match ibvsd::detect::model_lookup::resolve(d.model.as_deref()) {
+                Ok((p, _)) => p.display().to_string(),
+                Err(e) => e.to_string(),
+            };
+            format!("detector: onnx ({model})")
+        }
+        DetectorKind::Quad => format!(
+            "detector: quad ({})",
+            match d.quad_method {
+                QuadMethod::Robust => "robust",
+                QuadMethod::ExtremeLines => "extreme-lines",
+            }
+        ),
+        DetectorKind::Apriltag => format!(
+            "detector: apriltag (tag36h11, ids 0-3{})",
+            if config.sim.target == SimTarget::Apriltags {
+                ", sim four-tag scene"
+            } else {
+                ""
+            }
+        ),
+    }
+}
+
+/// The run summary's convergence line.
+fn convergence_line(stats: &ibvsd::control::stats::LoopStats, threshold_px: f64) -> String {
+    use ibvsd::telemetry::Mode;
+    let last = ibvsd::control::supervisor::mode_name(Mode::from_u8(stats.last_mode));
+    match stats.first_converged {
+        Some((cycle, t)) => format!(
+            "mode at the end: {last}; converged at cycle {cycle}, t = {:.3} s (|e| < {threshold_px} px at the intrinsics' resolution)",
+            t.as_secs_f64()
+        ),
+        None => format!("mode at the end: {last}; never converged (|e| < {threshold_px} px)"),
+    }
 }
 
 impl RunArgs {
     fn run(self) -> Outcome {
         use ibvsd::control::StopAfter;
-        let config = match (&self.config, self.sim) {
+        let mut config = match (&self.config, self.sim) {
             (Some(path), _) => Config::load(path)?,
             (None, true) => Config::embedded_sim()?,
             (None, false) => Config::load(DEFAULT_CONFIG)?,
         };
+        self.apply_detector(&mut config)?;
         let until = match (self.duration, self.iterations) {
             (Some(d), _) if !(d.is_finite() && d >= 0.0) => {
                 return Err(
@@ -382,7 +478,12 @@ impl RunArgs {
         let summary = daemon
             .run(until, &stop)
             .map_err(|e| Failure::Runtime(e.into()))?;
+        println!("{}", detector_line(&config));
         println!("{}", summary.stats.report());
+        println!(
+            "{}",
+            convergence_line(&summary.stats, config.ibvs.convergence_px)
+        );
         if let Some(e) = summary.final_true_error_px {
             println!(
                 "sim: final true feature error {e:.3} px (exact projection at the true joints vs s*)"

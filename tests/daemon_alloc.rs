@@ -15,6 +15,7 @@ use ibvsd::telemetry::Mode;
 #[test]
 fn servoing_cycles_do_not_allocate() {
     let mut cfg = Config::embedded_sim().unwrap();
+    cfg.detector.kind = ibvsd::config::DetectorKind::Truth;
     // Vision only on cycle 0 (in real time it is another thread); the loop
     // then servoes on propagated features until the 0.5 s timeout.
     cfg.sim.render_every = 100_000;

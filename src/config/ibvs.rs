@@ -232,8 +232,10 @@ pub struct IbvsConfig {
     pub pinv_max_condition: f64,
     /// The goal. Default joints q* = (0, 0, −0.4, 1.6) rad (the paper's).
     pub desired: DesiredFeatures,
-    /// Converged when ‖e‖ stays below this many pixels (at the intrinsics
-    /// resolution). Default 4 px (1 px at the network's 320×180).
+    /// Converged when ‖e‖, low-pass filtered with a time constant of a
+    /// fifth of the dwell, stays below this many pixels (at the intrinsics
+    /// resolution); servoing again above twice this. Default 4 px (1 px at
+    /// the network's 320×180). Keep it above the detector's noise.
     pub convergence_px: f64,
     /// ... for this many seconds. Default 0.5 s.
     pub convergence_dwell_s: f64,

@@ -56,6 +56,10 @@ pub struct LoopParts {
     pub settings: LoopSettings,
 }
 
+/// The supervisor's error filter: time constant = dwell / this (0.1 s at
+/// the default 0.5 s dwell), so a dwell spans five time constants.
+pub const CONVERGENCE_FILTER_DIV: u32 = 5;
+
 /// The control loop.
 pub struct ControlLoop {
     pub(super) clock: Arc<dyn Clock>,
@@ -105,7 +109,8 @@ impl ControlLoop {
     /// Assemble the loop (nothing runs yet).
     pub fn new(parts: LoopParts) -> Self {
         let s = &parts.settings;
-        let mut supervisor = Supervisor::new(s.convergence_px, s.dwell);
+        let mut supervisor = Supervisor::new(s.convergence_px, s.dwell)
+            .with_smoothing(s.dwell / CONVERGENCE_FILTER_DIV);
         if s.autostart {
             supervisor.start();
         }
@@ -467,6 +472,11 @@ impl ControlLoop {
         let st = &mut self.stats;
         st.cycles += 1;
         st.mode_cycles[usize::from(state.mode).min(4)] += 1;
+        st.last_mode = state.mode;
+        let start = *st.first_cycle_at.get_or_insert(tick.now);
+        if state.mode == Mode::Converged as u8 && st.first_converged.is_none() {
+            st.first_converged = Some((self.sequence, tick.now.saturating_sub(start)));
+        }
         if self.sequence > 0 {
             st.period.push(secs(tick.dt));
         }

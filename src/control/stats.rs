@@ -108,6 +108,13 @@ pub struct LoopStats {
     pub overruns: u64,
     /// Cycles spent in each mode (index: `Mode as u8`).
     pub mode_cycles: [u64; 5],
+    /// Clock time of the first cycle.
+    pub first_cycle_at: Option<Duration>,
+    /// The first cycle in `converged` mode: (its sequence number, its
+    /// clock time since the first cycle).
+    pub first_converged: Option<(u64, Duration)>,
+    /// The mode of the last cycle (`Mode as u8`).
+    pub last_mode: u8,
 }
 
 impl LoopStats {
@@ -124,6 +131,9 @@ impl LoopStats {
             cycles: 0,
             overruns: 0,
             mode_cycles: [0; 5],
+            first_cycle_at: None,
+            first_converged: None,
+            last_mode: 0,
         }
     }
 

@@ -11,6 +11,13 @@
 //! ```
 //! Only `servoing` moves the arm; every other mode commands zero velocity.
 //! Fault is latched: only an operator `start` leaves it.
+//!
+//! With [`Supervisor::with_smoothing`] (the loop's setting) "‖e‖" in the
+//! two convergence tests is the error low-pass filtered with a time
+//! constant (first order, 0.1 s at the default 0.5 s dwell): a learned
+//! detector's corners jitter by a few tenths of a pixel from frame to
+//! frame, with single-frame excursions of over 1 px, and a raw test would
+//! either need a threshold above every excursion or chatter.
 
 use std::time::Duration;
 
@@ -28,6 +35,10 @@ pub struct Supervisor {
     dwell: Duration,
     below_since: Option<Duration>,
     latched_faults: u32,
+    /// Time constant of the error filter (zero: the raw error).
+    tau: Duration,
+    /// The filtered error and the time of its last update.
+    smoothed: Option<(f64, Duration)>,
 }
 
 impl Supervisor {
@@ -39,7 +50,30 @@ impl Supervisor {
             dwell,
             below_since: None,
             latched_faults: 0,
+            tau: Duration::ZERO,
+            smoothed: None,
         }
+    }
+
+    /// Test convergence on ‖e‖ low-pass filtered with time constant `tau`.
+    pub fn with_smoothing(mut self, tau: Duration) -> Self {
+        self.tau = tau;
+        self
+    }
+
+    /// The error the convergence tests use: `error_px` through the
+    /// first-order filter (the raw error without smoothing, on the first
+    /// sample, or after the filter was reset).
+    fn filtered(&mut self, now: Duration, error_px: f64) -> f64 {
+        let e = match self.smoothed {
+            Some((s, t)) if !self.tau.is_zero() && s.is_finite() && error_px.is_finite() => {
+                let a = (now.saturating_sub(t).as_secs_f64() / self.tau.as_secs_f64()).min(1.0);
+                s + a * (error_px - s)
+            }
+            _ => error_px,
+        };
+        self.smoothed = Some((e, now));
+        e
     }
 
     /// Current mode.
@@ -57,6 +91,7 @@ impl Supervisor {
         self.mode = Mode::Servoing;
         self.below_since = None;
         self.latched_faults = 0;
+        self.smoothed = None;
     }
 
     /// Operator `stop`/`hold`: idle (a fault stays a fault).
@@ -81,9 +116,11 @@ impl Supervisor {
             Mode::Servoing | Mode::Converged | Mode::Holding if !features_valid => {
                 self.mode = Mode::Holding;
                 self.below_since = None;
+                self.smoothed = None;
             }
             Mode::Holding => self.mode = Mode::Servoing,
             Mode::Servoing => {
+                let error_px = self.filtered(now, error_px);
                 if error_px < self.threshold_px {
                     let since = *self.below_since.get_or_insert(now);
                     if now.saturating_sub(since) >= self.dwell {
@@ -94,6 +131,7 @@ impl Supervisor {
                 }
             }
             Mode::Converged => {
+                let error_px = self.filtered(now, error_px);
                 if error_px > RESUME_FACTOR * self.threshold_px {
                     self.mode = Mode::Servoing;
                     self.below_since = None;
@@ -144,6 +182,42 @@ mod tests {
         s.start();
         assert_eq!(s.mode(), Mode::Servoing);
         assert_eq!(s.latched_faults(), 0);
+    }
+
+    #[test]
+    fn smoothing_rides_out_single_frame_excursions() {
+        // 0.5 px with a 1.6 px frame every 10th cycle (5 ms cycles), a
+        // 1 px threshold: raw, the dwell restarts at every excursion and
+        // never completes; filtered (20 ms), it converges after the dwell
+        // and stays converged.
+        let e = |i: u64| if i % 10 == 9 { 1.6 } else { 0.5 };
+        let mut raw = Supervisor::new(1.0, ms(100));
+        let mut smooth = Supervisor::new(1.0, ms(100)).with_smoothing(ms(20));
+        raw.start();
+        smooth.start();
+        let mut converged_at = None;
+        for i in 0..200 {
+            assert_eq!(
+                raw.update(ms(5 * i), true, e(i)),
+                Mode::Servoing,
+                "raw, cycle {i}"
+            );
+            let m = smooth.update(ms(5 * i), true, e(i));
+            if m == Mode::Converged && converged_at.is_none() {
+                converged_at = Some(i);
+            }
+            if converged_at.is_some() {
+                assert_eq!(m, Mode::Converged, "cycle {i}");
+            }
+        }
+        let at = converged_at.expect("smoothed supervisor converged");
+        assert!((20..=40).contains(&at), "converged at cycle {at}");
+        // A real departure still resumes servoing.
+        let mut m = Mode::Converged;
+        for i in 200..230 {
+            m = smooth.update(ms(5 * i), true, 5.0);
+        }
+        assert_eq!(m, Mode::Servoing);
     }
 
     #[test]

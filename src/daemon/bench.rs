@@ -73,12 +73,19 @@ pub fn timer_loop(period: Duration, duration: Duration, stop: &AtomicBool) -> Ti
     st
 }
 
-/// Run both for `duration`.
+/// Run both for `duration`. The detector is pinned to the truth detector
+/// on rendered frames, whatever `cfg` names (the embedded sim config runs
+/// the ONNX model): the vision load is then the renderer plus
+/// `vision_load`, the same on every run and machine.
 pub fn run(
     cfg: &Config,
     duration: Duration,
     vision_load: Duration,
 ) -> Result<BenchResult, DaemonError> {
+    let mut cfg = cfg.clone();
+    cfg.detector.kind = crate::config::DetectorKind::Truth;
+    cfg.camera.source = crate::config::CameraSource::Sim;
+    let cfg = &cfg;
     let opts = RunOptions {
         sim: true,
         lockstep: false,

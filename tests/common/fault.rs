@@ -143,6 +143,7 @@ pub fn unique(tag: &str) -> String {
 /// the faults come, and the operator socket on a private path.
 pub fn campaign_config() -> Config {
     let mut cfg = Config::embedded_sim().unwrap();
+    cfg.detector.kind = ibvsd::config::DetectorKind::Truth;
     cfg.ibvs.convergence_px = 0.2;
     cfg.ctl.socket = std::env::temp_dir().join(format!("{}.sock", unique("ibvsd-fault")));
     cfg

@@ -13,6 +13,7 @@ use ibvsd::telemetry::Mode;
 
 fn run(dry_run: bool, cycles: usize) -> (Daemon, SharedVecSink) {
     let mut cfg = Config::embedded_sim().unwrap();
+    cfg.detector.kind = ibvsd::config::DetectorKind::Truth;
     cfg.ctl.enabled = false;
     cfg.telemetry.enabled = false;
     let sink = SharedVecSink::new();

@@ -15,6 +15,7 @@ use ibvsd::telemetry::{State, fault};
 
 fn base() -> Config {
     let mut cfg = Config::embedded_sim().unwrap();
+    cfg.detector.kind = ibvsd::config::DetectorKind::Truth;
     cfg.ctl.enabled = false;
     cfg.telemetry.enabled = false;
     cfg

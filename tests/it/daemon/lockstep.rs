@@ -31,6 +31,7 @@ fn lockstep(cfg: &Config) -> (Daemon, SharedVecSink) {
 /// rightly stops at ≈ 0.65 px, and the paper's run goes on for 1500 steps.
 fn paper_config() -> Config {
     let mut cfg = Config::embedded_sim().unwrap();
+    cfg.detector.kind = ibvsd::config::DetectorKind::Truth;
     cfg.ibvs.convergence_px = 0.2;
     cfg.ctl.enabled = false;
     cfg
@@ -211,6 +212,7 @@ fn servo_hardware_error_is_a_fault_with_zero_velocity() {
 #[test]
 fn operator_commands_change_mode_and_goal() {
     let mut cfg = Config::embedded_sim().unwrap();
+    cfg.detector.kind = ibvsd::config::DetectorKind::Truth;
     cfg.ctl.socket = std::env::temp_dir().join(format!("ibvsd-t-ops-{}.sock", std::process::id()));
     let (mut d, sink) = lockstep(&cfg);
     run(&mut d, 20);

@@ -2,5 +2,6 @@
 
 mod detectors;
 mod lockstep;
+mod main_job;
 mod process;
 mod realtime;

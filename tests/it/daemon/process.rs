@@ -148,6 +148,10 @@ fn spawn_mock(dir: &Path, arm_service: &str, q0: &[f64; 4]) -> Mock {
 /// 50 bus errors, reply deadline just under the 5 ms period), with this test's names.
 fn base_config(dir: &Path, tag: &str) -> Config {
     let mut cfg = Config::embedded_sim().unwrap();
+    // Exact corners, and the paper's threshold (0.05 px at 320×180) that
+    // only exact corners reach: the embedded 3 px fits the ONNX model.
+    cfg.detector.kind = ibvsd::config::DetectorKind::Truth;
+    cfg.ibvs.convergence_px = 0.2;
     cfg.servo.bus_watchdog_ms = 1000;
     cfg.servo.cycle_deadline_us = 4_500;
     cfg.safety.max_bus_errors = 50;

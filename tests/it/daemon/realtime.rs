@@ -23,6 +23,7 @@ use crate::common::ibvsd_ok;
 /// tests test (the lockstep tests cover faults exactly).
 fn tolerant_config() -> Config {
     let mut cfg = Config::embedded_sim().unwrap();
+    cfg.detector.kind = ibvsd::config::DetectorKind::Truth;
     cfg.servo.bus_watchdog_ms = 1000;
     cfg.safety.max_bus_errors = 50;
     cfg.ctl.socket = std::env::temp_dir().join(format!("ibvsd-rt-{}.sock", std::process::id()));
@@ -155,6 +156,7 @@ fn lockstep_run_through_the_binary_records_the_papers_experiment() {
     // The embedded config, but converged only below 0.05 px at 320×180
     // (0.2 at the config's 1280×720), so the run goes the full 1500 steps.
     let mut cfg = Config::embedded_sim().unwrap();
+    cfg.detector.kind = ibvsd::config::DetectorKind::Truth;
     cfg.ibvs.convergence_px = 0.2;
     cfg.ctl.enabled = false;
     std::fs::write(&cfg_path, cfg.to_toml_string().unwrap()).unwrap();

@@ -58,6 +58,7 @@ impl Drop for Proc {
 /// tolerant of the noisy VM (the faults here are signals, not the bus).
 fn config(dir: &Path) -> (PathBuf, Config) {
     let mut cfg = Config::embedded_sim().unwrap();
+    cfg.detector.kind = ibvsd::config::DetectorKind::Truth;
     cfg.ctl.socket = dir.join("ctl.sock");
     cfg.telemetry.service = format!("ibvsd-fault/{}/state", unique("proc"));
     cfg.safety.max_bus_errors = 50;
