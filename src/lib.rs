@@ -22,5 +22,6 @@ pub mod keypoints;
 pub mod kinematics;
 pub mod mailbox;
 pub mod parallel;
+pub mod sdnotify;
 pub mod servo;
 pub mod telemetry;

@@ -455,8 +455,16 @@ impl RunArgs {
         let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
         {
             let stop = stop.clone();
-            ctrlc::set_handler(move || stop.store(true, std::sync::atomic::Ordering::Release))
-                .map_err(|e| anyhow::anyhow!("installing the SIGINT/SIGTERM handler: {e}"))?;
+            // systemd hears STOPPING=1 at the signal, not only once the loop
+            // has wound down (the handler runs on ctrlc's own thread).
+            let notifier = ibvsd::sdnotify::Notifier::from_env();
+            ctrlc::set_handler(move || {
+                if let Some(n) = &notifier {
+                    n.stopping();
+                }
+                stop.store(true, std::sync::atomic::Ordering::Release);
+            })
+            .map_err(|e| anyhow::anyhow!("installing the SIGINT/SIGTERM handler: {e}"))?;
         }
         let opts = ibvsd::daemon::RunOptions {
             sim: self.sim,

@@ -28,6 +28,7 @@ use super::vision::{VisionFlags, VisionPipeline};
 use crate::clock::Clock;
 use crate::ctl::CommandQueue;
 use crate::ibvs::{Controller, Goal, IbvsError};
+use crate::sdnotify::LoopNotifier;
 use crate::servo::{BusError, HEALTH_PARTS, JointBus, JointState, JointVec, N_JOINTS, ServoHealth};
 use crate::telemetry::{Mode, State, StateSink, fault};
 
@@ -93,6 +94,9 @@ pub struct ControlLoop {
     pub(super) health_complete: bool,
     pub(super) features: Features,
     pub(super) last_state: State,
+    /// systemd: STATUS= on mode changes, WATCHDOG=1 pings (none outside
+    /// systemd).
+    pub(super) notifier: Option<LoopNotifier>,
 }
 
 impl std::fmt::Debug for ControlLoop {
@@ -142,6 +146,7 @@ impl ControlLoop {
             health_complete: false,
             features: Features::default(),
             last_state: State::default(),
+            notifier: None,
         }
     }
 
@@ -163,6 +168,13 @@ impl ControlLoop {
     /// The statistics so far.
     pub fn stats(&self) -> &LoopStats {
         &self.stats
+    }
+
+    /// Notify systemd from the loop itself: the mode as STATUS= when it
+    /// changes, and WATCHDOG=1 pings, so that a stuck loop is what the
+    /// watchdog restarts (see [`crate::sdnotify`]).
+    pub fn set_notifier(&mut self, notifier: Option<LoopNotifier>) {
+        self.notifier = notifier;
     }
 
     /// Size the statistics buffers (before running; allocates).
@@ -468,6 +480,9 @@ impl ControlLoop {
         };
         self.sink.publish(&state);
         self.last_state = state;
+        if let Some(n) = &mut self.notifier {
+            n.on_cycle(mode);
+        }
 
         let st = &mut self.stats;
         st.cycles += 1;

@@ -258,7 +258,7 @@ impl Daemon {
         } else {
             (None, Some(vision.pipeline))
         };
-        let control = ControlLoop::new(LoopParts {
+        let mut control = ControlLoop::new(LoopParts {
             clock: clock.clone(),
             bus: servos.bus,
             tracker,
@@ -270,6 +270,7 @@ impl Daemon {
             commands,
             settings,
         });
+        control.set_notifier(crate::sdnotify::LoopNotifier::from_env());
         Ok(Daemon {
             control,
             clock,
@@ -348,7 +349,16 @@ impl Daemon {
         for w in rt::apply_to_current_thread(&self.loop_cfg) {
             tracing::warn!("{w}");
         }
+        // Servos started (and homed), vision up: systemd may call us ready.
+        let notifier = crate::sdnotify::Notifier::from_env();
+        if let Some(n) = &notifier {
+            let mode = crate::control::supervisor::mode_name(self.control.mode());
+            n.ready(&format!("running, {mode}"));
+        }
         let result = self.control.run(until, stop);
+        if let Some(n) = &notifier {
+            n.stopping();
+        }
         let frames = thread.and_then(|t| t.stop()).map_or(0, |p| p.frames());
         result?;
         Ok(RunSummary {

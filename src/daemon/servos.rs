@@ -144,6 +144,9 @@ fn point_at_mock(dcfg: &mut DynamixelConfig, chain: &MockChain, opts: &RunOption
     };
 }
 
+/// What `EXTEND_TIMEOUT_USEC` adds to the homing move's own timeout.
+const HOMING_TIMEOUT_MARGIN: Duration = Duration::from_secs(30);
+
 /// `robot.home_at_start`: move to `robot.home` in position mode before the
 /// loop takes the servos (real time only; skipped in a dry run).
 fn home_at_start(cfg: &Config, opts: &RunOptions, port: &Path) -> Result<(), DaemonError> {
@@ -155,6 +158,12 @@ fn home_at_start(cfg: &Config, opts: &RunOptions, port: &Path) -> Result<(), Dae
         return Err(DaemonError::HomingNeedsRealTime);
     }
     let s = MoveSettings::from_config(cfg);
+    // Homing can outlast systemd's start timeout: ask for the move's own
+    // limit plus a margin (the servos' start-up and the rest of the build
+    // come after it).
+    if let Some(n) = crate::sdnotify::Notifier::from_env() {
+        n.extend_timeout(s.timeout + HOMING_TIMEOUT_MARGIN, "homing to robot.home");
+    }
     let r = move_to(port, cfg, "robot.home", &cfg.robot.home, &s).map_err(DaemonError::Homing)?;
     tracing::info!("homed in {:.1} s: q = {:?}", r.elapsed.as_secs_f64(), r.end);
     Ok(())

@@ -67,7 +67,9 @@ fn the_unit_keeps_what_the_design_needs() {
         .filter(|l| !l.starts_with('#') && l.contains('='))
         .collect();
     for want in [
-        "Type=simple",
+        "Type=notify",
+        "NotifyAccess=main",
+        "WatchdogSec=20s",
         "User=ibvsd",
         "Group=ibvsd",
         "SupplementaryGroups=dialout video",
