@@ -210,6 +210,11 @@ struct CtlArgs {
     /// Config file to take `ctl.socket` from.
     #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
+    /// Talk to the simulator daemon (`ibvsd run --sim`): the embedded sim
+    /// config's `ctl.socket`. Without --socket, --config or --sim the
+    /// robot's socket is tried first, then the sim's.
+    #[arg(long, conflicts_with_all = ["socket", "config"])]
+    sim: bool,
     /// How long to wait for the reply, in seconds.
     #[arg(long, default_value_t = 3.0, value_name = "SECONDS")]
     timeout: f64,
@@ -261,11 +266,20 @@ fn parse_corners(s: &str) -> Result<[[f64; 2]; 4], String> {
 
 impl CtlArgs {
     fn run(self) -> Outcome {
-        use ibvsd::ctl::{self, Request};
-        let socket = match (self.socket, &self.config) {
-            (Some(s), _) => s,
-            (None, Some(file)) => Config::load(file)?.ctl.socket,
-            (None, None) => ibvsd::config::CtlConfig::default().socket,
+        use ibvsd::ctl::Request;
+        let sockets = match (self.socket, &self.config, self.sim) {
+            (Some(s), _, _) => vec![s],
+            (None, Some(file), _) => vec![Config::load(file)?.ctl.socket],
+            (None, None, true) => vec![Config::embedded_sim()?.ctl.socket],
+            (None, None, false) => {
+                let robot = ibvsd::config::CtlConfig::default().socket;
+                let sim = Config::embedded_sim()?.ctl.socket;
+                if robot == sim {
+                    vec![robot]
+                } else {
+                    vec![robot, sim]
+                }
+            }
         };
         if !(self.timeout.is_finite() && self.timeout > 0.0 && self.timeout <= 3600.0) {
             eprintln!(
@@ -283,7 +297,7 @@ impl CtlArgs {
             CtlVerb::SetDesired { corners } => Request::SetDesired { corners },
         };
         let timeout = std::time::Duration::from_secs_f64(self.timeout);
-        let reply = ctl::request(&socket, &request, timeout).map_err(anyhow::Error::from)?;
+        let reply = request_first_answering(&sockets, &request, timeout)?;
         let text = if matches!(request, Request::Status) {
             serde_json::to_string_pretty(&reply)
         } else {
@@ -297,6 +311,31 @@ impl CtlArgs {
             Err(Failure::Refused)
         }
     }
+}
+
+/// Send `request` to the first of `sockets` where a daemon listens. A
+/// socket with no daemon behind it (missing, stale) passes on to the
+/// next; any other failure (permission, timeout, bad reply) is that
+/// daemon's answer. None listening: an error naming every socket tried.
+fn request_first_answering(
+    sockets: &[PathBuf],
+    request: &ibvsd::ctl::Request,
+    timeout: std::time::Duration,
+) -> Result<ibvsd::ctl::Reply, Failure> {
+    use ibvsd::ctl::{self, CtlError};
+    let mut absent = Vec::new();
+    for socket in sockets {
+        match ctl::request(socket, request, timeout) {
+            Ok(reply) => return Ok(reply),
+            Err(e @ CtlError::NotRunning { .. }) if sockets.len() > 1 => absent.push(e.to_string()),
+            Err(e) => return Err(anyhow::Error::from(e).into()),
+        }
+    }
+    Err(anyhow::anyhow!(
+        "no ibvsd answers on any socket tried: {} (pick one with --socket, --config or --sim)",
+        absent.join("; ")
+    )
+    .into())
 }
 
 /// Default config of the daemon on a robot.

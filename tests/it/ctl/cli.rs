@@ -131,3 +131,53 @@ fn refusals_and_usage_errors_have_their_exit_codes() {
         out(&o)
     );
 }
+
+#[test]
+fn sim_reaches_the_sim_daemons_socket_and_absence_names_every_socket_tried() {
+    use ibvsd::config::{Config, CtlConfig};
+    let sim = Config::embedded_sim().unwrap().ctl.socket;
+    let robot = CtlConfig::default().socket;
+    for s in [&sim, &robot] {
+        assert!(
+            std::os::unix::net::UnixStream::connect(s).is_err(),
+            "a daemon listens on {}: stop it to run this test",
+            s.display()
+        );
+    }
+    // Nobody there: --sim names the sim socket; no option names both.
+    let o = ctl(&["--timeout", "20", "--sim", "status"]);
+    assert_eq!(o.status.code(), Some(1), "{}", err(&o));
+    assert!(
+        err(&o).contains(&format!("{}: ibvsd is not running", sim.display())),
+        "{}",
+        err(&o)
+    );
+    let o = ctl(&["--timeout", "20", "status"]);
+    assert_eq!(o.status.code(), Some(1), "{}", err(&o));
+    let e = err(&o);
+    assert!(e.contains("no ibvsd answers on any socket tried"), "{e}");
+    assert!(
+        e.contains(&robot.display().to_string()) && e.contains(&sim.display().to_string()),
+        "{e}"
+    );
+    // A daemon on the sim socket: --sim reaches it, and so does the
+    // fallback after the robot's socket.
+    std::fs::create_dir_all(sim.parent().unwrap()).unwrap();
+    let (server, queue) = ibvsd::ctl::CtlServer::spawn_with(
+        &crate::common::ctl::ctl_config(&sim, None),
+        crate::common::ctl::opts(),
+    )
+    .unwrap();
+    let fake = crate::common::ctl::FakeLoop::spawn(queue);
+    let a = ctl(&["--timeout", "20", "--sim", "status"]);
+    let b = ctl(&["--timeout", "20", "hold"]);
+    let seen = fake.seen();
+    drop(fake);
+    drop(server);
+    assert_eq!(a.status.code(), Some(0), "{}{}", out(&a), err(&a));
+    assert_eq!(b.status.code(), Some(0), "{}{}", out(&b), err(&b));
+    assert_eq!(seen, vec![Request::Status, Request::Hold]);
+    // --sim picks the socket: with --socket it is a usage error.
+    let o = ctl(&["--sim", "--socket", "/tmp/x.sock", "status"]);
+    assert_eq!(o.status.code(), Some(2), "{}", err(&o));
+}
