@@ -605,7 +605,8 @@ const DEFAULT_LOG_FILTER: &str = "info,ort=warn";
 /// and journald get plain text. iceoryx2 logs to stderr itself: errors only
 /// (its "no config file was loaded" warning is not for users) unless
 /// `IOX2_LOG_LEVEL` says otherwise, or the user opened the logs with
-/// `--log`/`RUST_LOG`, which lets its warnings through too.
+/// `--log`/`RUST_LOG`, which lets its warnings through too. Under systemd
+/// (`$JOURNAL_STREAM` is stderr) lines are journald's `<N>message`.
 fn init_logging(filter: Option<&str>) {
     use std::io::IsTerminal;
     let env = std::env::var("RUST_LOG").ok().filter(|s| !s.is_empty());
@@ -621,11 +622,18 @@ fn init_logging(filter: Option<&str>) {
         eprintln!("warning: bad log filter `{filter}` ({e}); using `{DEFAULT_LOG_FILTER}`");
         EnvFilter::new(DEFAULT_LOG_FILTER)
     });
-    tracing_subscriber::fmt()
+    let builder = tracing_subscriber::fmt()
         .with_env_filter(filter)
-        .with_ansi(std::io::stderr().is_terminal())
-        .with_writer(std::io::stderr)
-        .init();
+        .with_writer(std::io::stderr);
+    if cli::journal::stderr_is_journal() {
+        // Under systemd: `<N>`-prefixed plain lines, the journal stamps them.
+        builder
+            .with_ansi(false)
+            .event_format(cli::journal::JournalFormat)
+            .init();
+    } else {
+        builder.with_ansi(std::io::stderr().is_terminal()).init();
+    }
 }
 
 fn main() -> ExitCode {

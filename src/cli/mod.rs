@@ -7,4 +7,5 @@ pub mod detect;
 pub mod doctor;
 pub mod eval;
 pub mod home;
+pub mod journal;
 pub mod render;

@@ -106,3 +106,72 @@ fn log_opens_onnx_runtime_info_lines_again() {
         "no ONNX Runtime INFO line with --log info:\n{stderr}"
     );
 }
+
+/// A lockstep truth run (ctl socket on, so it logs INFO lines) with stderr
+/// on a pipe this test made, and `JOURNAL_STREAM` set to `stream`, or to
+/// the pipe's own `device:inode` when `None`. Returns stderr.
+fn journal_run(tag: &str, stream: Option<&str>) -> String {
+    use std::io::Read;
+    use std::os::fd::AsRawFd;
+    let dir = crate::common::scratch_dir(&format!("clean-output-journal-{tag}"));
+    let mut cfg = Config::embedded_sim().unwrap();
+    cfg.detector.kind = DetectorKind::Truth;
+    cfg.ctl.socket = dir.join("ctl.sock");
+    cfg.telemetry.service = format!("ibvsd-clean/{}/journal-{tag}/state", std::process::id());
+    let p = dir.join("ibvsd.toml");
+    std::fs::write(&p, cfg.to_toml_string().unwrap()).unwrap();
+    let (mut rx, tx) = std::io::pipe().unwrap();
+    let mut st: libc::stat = unsafe { std::mem::zeroed() };
+    assert_eq!(unsafe { libc::fstat(tx.as_raw_fd(), &mut st) }, 0);
+    let own = format!("{}:{}", st.st_dev, st.st_ino);
+    let mut child = Command::new(env!("CARGO_BIN_EXE_ibvsd"))
+        .args([
+            "run",
+            "--sim",
+            "--lockstep",
+            "--iterations",
+            "20",
+            "--config",
+        ])
+        .arg(&p)
+        .env_remove("RUST_LOG")
+        .env("JOURNAL_STREAM", stream.unwrap_or(&own))
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(tx)
+        .spawn()
+        .unwrap();
+    let mut text = String::new();
+    rx.read_to_string(&mut text).unwrap();
+    assert!(child.wait().unwrap().success(), "{text}");
+    text
+}
+
+#[test]
+fn journald_gets_priority_prefixed_plain_lines() {
+    let text = journal_run("match", None);
+    let lines: Vec<&str> = text.lines().filter(|l| !l.is_empty()).collect();
+    assert!(!lines.is_empty(), "no log lines at all");
+    for l in &lines {
+        let prio = l
+            .strip_prefix('<')
+            .and_then(|r| r.split_once('>'))
+            .and_then(|(n, _)| n.parse::<u8>().ok());
+        assert!(
+            prio.is_some_and(|p| p <= 7),
+            "not `<N>`-prefixed: {l:?}\n{text}"
+        );
+        // No timestamp, no level word: the journal adds its own.
+        assert!(!l.contains("Z  INFO") && !l.contains(" INFO "), "{l:?}");
+        assert!(!l.as_bytes().contains(&0x1b), "{l:?}");
+    }
+    assert!(
+        lines.iter().any(|l| l.starts_with("<6>ibvsd")),
+        "no INFO line as <6>:\n{text}"
+    );
+    // Another stream's dev:ino (stderr was inherited, not the journal):
+    // the ordinary format.
+    let text = journal_run("other", Some("1:1"));
+    assert!(text.lines().any(|l| l.contains(" INFO ")), "{text}");
+    assert!(!text.lines().any(|l| l.starts_with("<6>")), "{text}");
+}
