@@ -24,6 +24,17 @@ pub fn scratch_dir(name: &str) -> PathBuf {
 
 /// Run the real `ibvsd` binary with `args` and insist that it succeeds
 /// (the failure message carries both of its streams).
+/// `ibvsd run --sim --lockstep --iterations N --config CONFIG`, ready for
+/// more arguments and the caller's environment and pipes.
+pub fn lockstep_run(iterations: u32, config: &std::path::Path) -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_ibvsd"));
+    c.args(["run", "--sim", "--lockstep", "--iterations"])
+        .arg(iterations.to_string())
+        .arg("--config")
+        .arg(config);
+    c
+}
+
 pub fn ibvsd_ok(args: &[&str]) -> Output {
     let out = Command::new(env!("CARGO_BIN_EXE_ibvsd"))
         .args(args)

@@ -124,16 +124,7 @@ fn journal_run(tag: &str, stream: Option<&str>) -> String {
     let mut st: libc::stat = unsafe { std::mem::zeroed() };
     assert_eq!(unsafe { libc::fstat(tx.as_raw_fd(), &mut st) }, 0);
     let own = format!("{}:{}", st.st_dev, st.st_ino);
-    let mut child = Command::new(env!("CARGO_BIN_EXE_ibvsd"))
-        .args([
-            "run",
-            "--sim",
-            "--lockstep",
-            "--iterations",
-            "20",
-            "--config",
-        ])
-        .arg(&p)
+    let mut child = crate::common::lockstep_run(20, &p)
         .env_remove("RUST_LOG")
         .env("JOURNAL_STREAM", stream.unwrap_or(&own))
         .stdin(Stdio::null())

@@ -2,7 +2,7 @@
 //! first line names what ran), `apriltag` switches the sim scene to the
 //! four-tag target, and an impossible choice is a usage error naming why.
 
-use std::process::{Command, Output, Stdio};
+use std::process::{Output, Stdio};
 
 use ibvsd::config::Config;
 
@@ -12,16 +12,7 @@ fn run(dir: &std::path::Path, tag: &str, cfg: &Config, extra: &[&str]) -> Output
     cfg.telemetry.service = format!("ibvsd-run-detector/{}/{tag}/state", std::process::id());
     let p = dir.join(format!("{tag}.toml"));
     std::fs::write(&p, cfg.to_toml_string().unwrap()).unwrap();
-    Command::new(env!("CARGO_BIN_EXE_ibvsd"))
-        .args([
-            "run",
-            "--sim",
-            "--lockstep",
-            "--iterations",
-            "20",
-            "--config",
-        ])
-        .arg(&p)
+    crate::common::lockstep_run(20, &p)
         .args(extra)
         .env("ORT_DYLIB_PATH", crate::common::onnx::library())
         .env_remove("RUST_LOG")

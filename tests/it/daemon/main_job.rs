@@ -5,7 +5,7 @@
 //! the true error (exact projection at the mock's true joints vs s*) under
 //! 1 px at 320×180.
 
-use std::process::{Command, Stdio};
+use std::process::Stdio;
 
 use ibvsd::config::{Config, DetectorKind};
 use ibvsd::telemetry::Mode;
@@ -26,16 +26,7 @@ fn the_readme_main_job_converges_on_the_shipped_model() {
     let cfg_path = dir.join("sim.toml");
     std::fs::write(&cfg_path, cfg.to_toml_string().unwrap()).unwrap();
     let csv = dir.join("run.csv");
-    let out = Command::new(env!("CARGO_BIN_EXE_ibvsd"))
-        .args([
-            "run",
-            "--sim",
-            "--lockstep",
-            "--iterations",
-            "1500",
-            "--config",
-        ])
-        .arg(&cfg_path)
+    let out = crate::common::lockstep_run(1500, &cfg_path)
         .arg("--record")
         .arg(&csv)
         .env("ORT_DYLIB_PATH", crate::common::onnx::library())
