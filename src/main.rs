@@ -364,6 +364,11 @@ struct RunArgs {
     /// Write every cycle's State as CSV.
     #[arg(long, value_name = "FILE.csv")]
     record: Option<PathBuf>,
+    /// At the end of the run, write the paper's Figs 3 and 4, camera twist,
+    /// joint velocities and mode (PNG and SVG) into DIR, from the --record
+    /// CSV (DIR/run.csv without --record).
+    #[arg(long, value_name = "DIR")]
+    plot: Option<PathBuf>,
     /// Start servoing at once instead of waiting for `ctl start`.
     #[arg(long)]
     autostart: bool,
@@ -459,6 +464,29 @@ fn detector_line(config: &Config) -> String {
     }
 }
 
+/// `run --plot`: the figures of the run's CSV, the threshold from its config.
+fn plot_run(config: &Config, csv: &std::path::Path, dir: &std::path::Path) -> Outcome {
+    use ibvsd::telemetry::plot::{PlotOptions, plot_csv};
+    let [sx, sy] = config.pixel_scale();
+    let scale = (sx * sy).sqrt();
+    let opts = PlotOptions {
+        image_size: config.camera.image_size(),
+        threshold_px: config.ibvs.convergence_px * scale,
+        threshold_source: format!(
+            "config of this run: ibvs.convergence_px {} × pixel scale {scale}",
+            config.ibvs.convergence_px
+        ),
+    };
+    let files = plot_csv(csv, dir, &opts).map_err(anyhow::Error::from)?;
+    println!(
+        "plots: {} files in {} (from {})",
+        files.len(),
+        dir.display(),
+        csv.display()
+    );
+    Ok(())
+}
+
 /// The run summary's convergence line.
 fn convergence_line(stats: &ibvsd::control::stats::LoopStats, threshold_px: f64) -> String {
     use ibvsd::telemetry::Mode;
@@ -481,6 +509,14 @@ impl RunArgs {
             (None, false) => Config::load(DEFAULT_CONFIG)?,
         };
         self.apply_detector(&mut config)?;
+        // Check the plot folder before the run, not after it.
+        let record = match (&self.plot, &self.record) {
+            (Some(dir), record) => {
+                ibvsd::telemetry::plot::prepare_out_dir(dir).map_err(anyhow::Error::from)?;
+                Some(record.clone().unwrap_or_else(|| dir.join("run.csv")))
+            }
+            (None, record) => record.clone(),
+        };
         let until = match (self.duration, self.iterations) {
             (Some(d), _) if !(d.is_finite() && d >= 0.0) => {
                 return Err(
@@ -509,7 +545,7 @@ impl RunArgs {
             sim: self.sim,
             lockstep: self.lockstep,
             autostart: self.autostart,
-            record: self.record.clone(),
+            record: record.clone(),
             render: self.render,
             dry_run: self.dry_run,
             ..Default::default()
@@ -535,6 +571,9 @@ impl RunArgs {
             println!(
                 "sim: final true feature error {e:.3} px (exact projection at the true joints vs s*)"
             );
+        }
+        if let (Some(dir), Some(csv)) = (&self.plot, &record) {
+            plot_run(&config, csv, dir)?;
         }
         if !summary.final_servos.is_empty() {
             let goals: Vec<String> = summary

@@ -17,10 +17,13 @@
 //!   (the publisher, a CSV file, a [`VecSink`] in tests); never fails.
 //! - [`csv`]: the one CSV format for `ibvs-monitor record` and the daemon's
 //!   `--record`.
+//! - [`plot`]: the paper's Figs 3 and 4 and the twist, joint-velocity and
+//!   mode plots of such a CSV (`ibvs-monitor plot`, `ibvsd run --plot`).
 
 mod background;
 pub mod csv;
 mod ipc;
+pub mod plot;
 mod sink;
 
 pub use background::BackgroundPublisher;

@@ -8,6 +8,10 @@
 //!   `--record` writes); exits 0 after `--duration` seconds or `--count`
 //!   samples or on SIGINT/SIGTERM, with a summary on stderr.
 //! - `check FILE.csv`: reports breaks in the sequence numbers; exit 1 if any.
+//! - `plot FILE.csv --out DIR [--threshold PX] [--image WxH]`: PNG and SVG
+//!   of the paper's Figs 3 and 4 (corner trajectories, ‖e‖ on a log scale),
+//!   the camera twist, the joint velocities and the mode
+//!   (`ibvsd::telemetry::plot`).
 //!
 //! `watch` and `record` wait for the service if the daemon is not up yet
 //! (`--wait S` bounds that). Exit codes: 0 ok, 1 failure or gaps found,
@@ -78,6 +82,25 @@ enum Cmd {
         /// The CSV file.
         file: PathBuf,
     },
+    /// Plot a recorded CSV (PNG and SVG): the paper's Fig. 3 (corner
+    /// trajectories) and Fig. 4 (error norm), camera twist, joint
+    /// velocities, mode.
+    Plot {
+        /// The CSV file.
+        file: PathBuf,
+        /// Output folder (created if missing).
+        #[arg(long, value_name = "DIR")]
+        out: PathBuf,
+        /// Convergence threshold to mark, px at the CSV's resolution
+        /// (default: the embedded sim config's ibvs.convergence_px scaled
+        /// to the detector's resolution).
+        #[arg(long, value_name = "PX", allow_negative_numbers = true)]
+        threshold: Option<f64>,
+        /// Image size of the corners (default: the embedded sim config's
+        /// detector resolution, 320x180).
+        #[arg(long, value_name = "WxH")]
+        image: Option<String>,
+    },
 }
 
 fn seconds(what: &str, s: f64) -> anyhow::Result<Duration> {
@@ -104,6 +127,12 @@ fn main() -> ExitCode {
             wait,
         } => record(&out, &service, duration, count, wait),
         Cmd::Check { file } => check(&file),
+        Cmd::Plot {
+            file,
+            out,
+            threshold,
+            image,
+        } => plot(&file, &out, threshold, image.as_deref()),
     };
     match r {
         Ok(code) => code,
@@ -321,4 +350,61 @@ fn check(file: &Path) -> anyhow::Result<ExitCode> {
     } else {
         ExitCode::FAILURE
     })
+}
+
+fn image_size(s: &str) -> anyhow::Result<[u32; 2]> {
+    let bad = || anyhow::anyhow!("--image {s:?}: expected WxH in pixels, e.g. 320x180");
+    let (w, h) = s.split_once(['x', 'X']).ok_or_else(bad)?;
+    let w: u32 = w.trim().parse().map_err(|_| bad())?;
+    let h: u32 = h.trim().parse().map_err(|_| bad())?;
+    if w == 0 || h == 0 {
+        return Err(bad());
+    }
+    Ok([w, h])
+}
+
+fn plot(
+    file: &Path,
+    out: &Path,
+    threshold: Option<f64>,
+    image: Option<&str>,
+) -> anyhow::Result<ExitCode> {
+    use ibvsd::telemetry::plot::{PlotOptions, plot_csv};
+    let sim = ibvsd::config::Config::embedded_sim().context("the embedded sim config")?;
+    let image_size = match image {
+        Some(s) => image_size(s)?,
+        None => sim.camera.image_size(),
+    };
+    let (threshold_px, threshold_source) = match threshold {
+        Some(t) if t.is_finite() && t > 0.0 => (t, "--threshold".to_string()),
+        Some(t) => bail!("--threshold {t}: must be a positive number of pixels"),
+        None => {
+            let [sx, sy] = sim.pixel_scale();
+            let scale = (sx * sy).sqrt();
+            (
+                sim.ibvs.convergence_px * scale,
+                format!(
+                    "embedded sim config: ibvs.convergence_px {} × pixel scale {scale}",
+                    sim.ibvs.convergence_px
+                ),
+            )
+        }
+    };
+    let opts = PlotOptions {
+        image_size,
+        threshold_px,
+        threshold_source,
+    };
+    let start = Instant::now();
+    let files = plot_csv(file, out, &opts)?;
+    for f in &files {
+        println!("{}", f.display());
+    }
+    eprintln!(
+        "ibvs-monitor: wrote {} files to {} in {:.2} s",
+        files.len(),
+        out.display(),
+        start.elapsed().as_secs_f64()
+    );
+    Ok(ExitCode::SUCCESS)
 }

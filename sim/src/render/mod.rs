@@ -44,7 +44,7 @@ pub use apriltag::{TAG36H11_CODES, tag36h11_pattern};
 pub use board::{BoardImage, BoardLook, Checkerboard};
 pub use camera_model::{CameraModel, Distortion, Intrinsics};
 pub use compile::Scene;
-pub use fonts::FontError;
+pub use fonts::{FONT_DIR, FontError};
 pub use look::{Look, LookFactors, LookRanges, Split};
 pub use photo::{PHOTO_SIDE, PhotoBank, PhotoError};
 pub use renderer::{FrameOptions, Motion, Renderer};
