@@ -9,7 +9,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::check::{Check, Exact, arr, ensure, exactly, non_negative, positive};
-use crate::keypoints::{N_CORNERS, Pixel, order_corners};
+use crate::keypoints::{N_CORNERS, Pixel};
 use crate::servo::{JointVec, N_JOINTS};
 
 /// Which control law.
@@ -352,27 +352,10 @@ fn check_corners(c: &[Pixel; N_CORNERS], [w, h]: [u32; 2]) -> Check {
             },
         )?;
     }
-    // Shoelace area (positive for clockwise in y-down image coordinates).
-    let area = 0.5
-        * (0..N_CORNERS)
-            .map(|i| {
-                let (a, b) = (c[i], c[(i + 1) % N_CORNERS]);
-                a[0] * b[1] - b[0] * a[1]
-            })
-            .sum::<f64>();
-    ensure(area >= 1.0, "ibvs.desired.corners", || {
-        format!(
-            "must enclose a clockwise quadrilateral (TL, TR, BR, BL) of at least 1 px², \
-             signed area is {area}"
-        )
-    })?;
-    ensure(order_corners(*c) == *c, "ibvs.desired.corners", || {
-        format!(
-            "must be in the order TL, TR, BR, BL (corner 1 has the smallest u + v, then \
-             clockwise); reordered they would be {:?}",
-            order_corners(*c)
-        )
-    })
+    match crate::keypoints::goal_quad_problem(c, w) {
+        None => Ok(()),
+        Some(why) => Err(super::Invalid::new("ibvs.desired.corners", why)),
+    }
 }
 
 /// Each joint of `q` within its limit.

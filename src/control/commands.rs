@@ -120,6 +120,10 @@ impl ControlLoop {
             s[2 * i] = u;
             s[2 * i + 1] = v;
         }
+        let quad: [[f64; 2]; 4] = std::array::from_fn(|i| [s[2 * i], s[2 * i + 1]]);
+        if let Some(why) = crate::keypoints::goal_quad_problem(&quad, k.width) {
+            return Reply::refused(format!("goal refused: the quadrilateral {why}"));
+        }
         self.goal.s_star = s;
         Reply::ok("new goal set")
     }

@@ -235,6 +235,28 @@ fn operator_commands_change_mode_and_goal() {
     );
     assert!(!r.ok && r.message.contains("corner 2"), "{r:?}");
     assert_eq!(d.control.goal().s_star, before.s_star);
+    // Goals the arm cannot sensibly servo to (issue 19): all corners on
+    // one pixel, flipped vertically, crammed into the image's corner.
+    for (corners, why) in [
+        ([[1.0, 1.0]; 4], "convex"),
+        (
+            [
+                [400.0, 500.0],
+                [800.0, 500.0],
+                [800.0, 200.0],
+                [400.0, 200.0],
+            ],
+            "convex",
+        ),
+        (
+            [[0.0, 0.0], [30.0, 0.0], [30.0, 20.0], [0.0, 20.0]],
+            "shorter than",
+        ),
+    ] {
+        let r = ask(&mut d, Request::SetDesired { corners });
+        assert!(!r.ok && r.message.contains(why), "{corners:?}: {r:?}");
+        assert_eq!(d.control.goal().s_star, before.s_star);
+    }
 
     // Hold: idle, zero velocity.
     assert!(ask(&mut d, Request::Hold).ok);
