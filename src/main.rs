@@ -355,11 +355,17 @@ struct RunArgs {
     /// synchronously every sim.render_every cycles, no sleeping.
     #[arg(long, requires = "sim")]
     lockstep: bool,
-    /// Stop after this many seconds (loop time).
-    #[arg(long, conflicts_with = "iterations", value_name = "S")]
+    /// Stop after this many seconds (loop time), > 0.
+    #[arg(
+        long,
+        conflicts_with = "iterations",
+        value_name = "S",
+        allow_negative_numbers = true,
+        value_parser = positive_seconds
+    )]
     duration: Option<f64>,
-    /// Stop after this many control cycles.
-    #[arg(long, value_name = "N")]
+    /// Stop after this many control cycles, ≥ 1.
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
     iterations: Option<u64>,
     /// Write every cycle's State as CSV.
     #[arg(long, value_name = "FILE.csv")]
@@ -428,6 +434,16 @@ impl RunArgs {
         }
         config.validate("--detector")?;
         Ok(())
+    }
+}
+
+/// `--duration`: a finite number of seconds > 0 (0, negative, NaN and
+/// infinity are usage errors, exit 2, like every other bad argument).
+fn positive_seconds(text: &str) -> Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(s) if s.is_finite() && s > 0.0 => Ok(s),
+        Ok(s) => Err(format!("{s} is not a run length; give seconds > 0")),
+        Err(e) => Err(format!("not a number of seconds ({e})")),
     }
 }
 
@@ -518,11 +534,6 @@ impl RunArgs {
             (None, record) => record.clone(),
         };
         let until = match (self.duration, self.iterations) {
-            (Some(d), _) if !(d.is_finite() && d >= 0.0) => {
-                return Err(
-                    anyhow::anyhow!("--duration {d}: must be a number of seconds ≥ 0").into(),
-                );
-            }
             (Some(d), _) => StopAfter::Duration(std::time::Duration::from_secs_f64(d)),
             (None, Some(n)) => StopAfter::Iterations(n),
             (None, None) => StopAfter::Never,

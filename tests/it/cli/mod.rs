@@ -5,3 +5,4 @@ mod check_config;
 mod clean_output;
 mod detect_render;
 mod run_detector;
+mod run_lengths;
