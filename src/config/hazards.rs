@@ -10,7 +10,13 @@
 //! - the camera at `robot.home` and at the goal (`ibvs.desired.joints`)
 //!   must be inside `safety.workspace_box` and above
 //!   `safety.min_camera_height_m`: the arm would otherwise be driven
-//!   towards a pose the guards then refuse, or into the table.
+//!   towards a pose the guards then refuse, or into the table;
+//! - `safety.min_camera_height_m` itself at least [`MIN_CAMERA_HEIGHT_FLOOR`]:
+//!   the camera body reaches below its optical centre, so a smaller floor
+//!   lets the housing touch the table;
+//! - `ibvs.feature_timeout_s` at most [`MAX_FEATURE_TIMEOUT_S`]: past it
+//!   the loop would servo on corners that no frame has confirmed (held,
+//!   or propagated open-loop) for longer than a person can react.
 
 use super::check::{Check, ensure};
 use super::{Config, DesiredFeatures};
@@ -19,6 +25,13 @@ use super::{Config, DesiredFeatures};
 /// (34 B), the present velocity + position sync read (18 B) and four
 /// status replies (4 × 19 B); benches/bus_cycle.rs measures the same.
 pub const CYCLE_BYTES: u32 = 34 + 18 + 4 * 19;
+
+/// The lowest `safety.min_camera_height_m` accepted, m.
+pub const MIN_CAMERA_HEIGHT_FLOOR: f64 = 0.02;
+
+/// The longest `ibvs.feature_timeout_s` accepted, s (14 frames of the
+/// paper's ~7 Hz vision).
+pub const MAX_FEATURE_TIMEOUT_S: f64 = 2.0;
 
 /// Bits per byte on the bus: start, 8 data, stop.
 const BITS_PER_BYTE: u32 = 10;
@@ -47,6 +60,24 @@ pub(super) fn validate(cfg: &Config) -> Check {
             "one cycle's {CYCLE_BYTES} bytes take {wire:.0} µs at {} baud (return delay \
                  {} µs included), more than servo.cycle_deadline_us = {}: use a faster baud",
             s.baud, s.return_delay_us, s.cycle_deadline_us
+        )
+    })?;
+    let floor = cfg.safety.min_camera_height_m;
+    ensure(
+        floor >= MIN_CAMERA_HEIGHT_FLOOR,
+        "safety.min_camera_height_m",
+        || {
+            format!(
+                "{floor} m lets the camera's housing, which reaches below its optical centre, \
+                 touch the table: use at least {MIN_CAMERA_HEIGHT_FLOOR} m"
+            )
+        },
+    )?;
+    let t = cfg.ibvs.feature_timeout_s;
+    ensure(t <= MAX_FEATURE_TIMEOUT_S, "ibvs.feature_timeout_s", || {
+        format!(
+            "{t} s would servo on corners no frame has confirmed for that long; \
+             use at most {MAX_FEATURE_TIMEOUT_S} s"
         )
     })?;
     camera_allowed(cfg, "robot.home", &cfg.robot.home)?;
@@ -123,6 +154,18 @@ mod tests {
         c.servo.baud = 1_000_000;
         c.servo.return_delay_us = 500;
         refused(&c, "servo.baud", "return delay");
+    }
+
+    #[test]
+    fn a_floor_at_the_table_and_long_blind_servoing_are_refused() {
+        let mut c = Config::default();
+        c.safety.min_camera_height_m = 0.0;
+        refused(&c, "safety.min_camera_height_m", "touch the table");
+        let mut c = Config::default();
+        c.ibvs.feature_timeout_s = 5.0;
+        refused(&c, "ibvs.feature_timeout_s", "at most 2 s");
+        c.ibvs.feature_timeout_s = 2.0;
+        validate(&c).unwrap();
     }
 
     #[test]
