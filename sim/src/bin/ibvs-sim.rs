@@ -24,6 +24,7 @@ use ibvs_sim::servos::{ChainConfig, MockChain};
 #[derive(Debug, Parser)]
 #[command(
     name = "ibvs-sim",
+    version,
     about = "Simulator parts of ibvsd as standalone processes"
 )]
 struct Cli {

@@ -73,3 +73,18 @@ fn fault_plan_from_the_command_line() {
     assert!(err.contains("bad.json") && err.contains("every"), "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn version_is_printed() {
+    // A papercut of issue 16: `ibvs-sim --version` failed.
+    let out = Command::new(env!("CARGO_BIN_EXE_ibvs-sim"))
+        .arg("--version")
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{out:?}");
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(
+        text.trim(),
+        format!("ibvs-sim {}", env!("CARGO_PKG_VERSION"))
+    );
+}
