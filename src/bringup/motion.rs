@@ -99,13 +99,12 @@ pub fn check_path(
         }
     }
     let arm = cfg.arm()?;
-    let n = nalgebra::Vector3::from(cfg.safety.table_normal);
     let min = cfg.safety.min_camera_height_m;
     for k in 0..=50 {
         let s = f64::from(k) / 50.0;
         let q: JointVec = std::array::from_fn(|i| start[i] + (target[i] - start[i]) * s);
         let p = arm.camera_pose(&q).translation.vector;
-        let h = n.dot(&p) - cfg.safety.table_offset_m;
+        let h = cfg.safety.height_above_table(&p.into());
         if h < min {
             return Err(BringupError::Target {
                 key: key.to_string(),

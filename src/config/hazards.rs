@@ -97,8 +97,7 @@ fn camera_allowed(cfg: &Config, key: &str, q: &[f64; 4]) -> Check {
     };
     let p = arm.camera_pose(q).translation.vector;
     let safety = &cfg.safety;
-    let n = nalgebra::Vector3::from(safety.table_normal);
-    let h = n.dot(&p) - safety.table_offset_m;
+    let h = safety.height_above_table(&p.into());
     ensure(h >= safety.min_camera_height_m, key, || {
         format!(
             "puts the camera {h:.3} m above the table, below safety.min_camera_height_m = {}",

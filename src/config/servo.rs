@@ -267,6 +267,14 @@ impl Default for SafetyConfig {
 }
 
 impl SafetyConfig {
+    /// Height of base-frame point `p` above the table plane
+    /// (`table_normal` · p − `table_offset_m`), m: what
+    /// `min_camera_height_m` is measured against.
+    pub fn height_above_table(&self, p: &[f64; 3]) -> f64 {
+        let n = self.table_normal;
+        n[0] * p[0] + n[1] * p[1] + n[2] * p[2] - self.table_offset_m
+    }
+
     pub(crate) fn validate(&self, velocity_limit: f64, limits: &[[f64; 2]; N_JOINTS]) -> Check {
         non_negative("safety.min_camera_height_m", self.min_camera_height_m, "m")?;
         positive("safety.max_corner_jump_px", self.max_corner_jump_px, "px")?;
